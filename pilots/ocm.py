@@ -98,8 +98,13 @@ class OCMParams:
     reference_rate_time_constant_s : float
         Correlation time of that Gauss–Markov rate [s] (chosen: 1.5 s, about the vertical
         manoeuvre's half climb time).
-    gust_sigma_mps, gust_time_constant_s : float
-        The pilot's gust model (chosen: the env's default 0.5 m/s Dryden, T ≈ 0.9 s).
+    gust_sigma_mps : float or None
+        The rms of the pilot's gust model [m/s]; None (default): the flight's own gust
+        intensity (``FlightSetup.gust_intensity``): a pilot is briefed on the conditions
+        and has flown in them, as the KBL model assumes of a trained operator.
+    gust_time_constant_s : float
+        Correlation time of the pilot's gust model [s] (chosen: T ≈ 0.9 s, about the
+        Dryden filter's at the tasks' heights).
     force_bias_intensity_N2_per_s : float
         Random-walk intensity of the lever force bias [N²/s] (chosen).
     breakout_smoothing_m : float
@@ -128,7 +133,7 @@ class OCMParams:
     force_max_N: float = 6.0
     reference_rate_sigma_mps: float | None = None
     reference_rate_time_constant_s: float = 1.5
-    gust_sigma_mps: float = 0.5
+    gust_sigma_mps: float | None = None
     gust_time_constant_s: float = 0.9
     force_bias_intensity_N2_per_s: float = 0.05
     breakout_smoothing_m: float = 1e-3
@@ -156,7 +161,10 @@ class OCMParams:
         r = self.reference_rate_sigma_mps
         if r is not None and not (isinstance(r, int | float) and math.isfinite(r) and r > 0):
             raise ValueError(f"OCMParams.reference_rate_sigma_mps must be None or > 0, got {r!r}")
-        for name in ("delay_s", "gust_sigma_mps", "engage_s", "engage_ramp_s", "preview_s"):
+        g = self.gust_sigma_mps
+        if g is not None and not (isinstance(g, int | float) and math.isfinite(g) and g >= 0):
+            raise ValueError(f"OCMParams.gust_sigma_mps must be None or a finite number >= 0, got {g!r}")
+        for name in ("delay_s", "engage_s", "engage_ramp_s", "preview_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"OCMParams.{name} must be a finite number >= 0, got {v!r}")
@@ -269,6 +277,7 @@ def _continuous_model(
     hand_mode: bool,
     arm: tuple[float, float, float],
     ref_sigma: float,
+    gust_sigma: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Continuous (A, B, G, W): dynamics, control input, noise input and noise intensity."""
     hm = HeaveModel(heave, 1e-3)
@@ -331,7 +340,7 @@ def _continuous_model(
         [
             0.0,  # motor-noise intensity, filled in by the KBL iteration
             2.0 * ref_sigma**2 / params.reference_rate_time_constant_s,
-            2.0 * max(params.gust_sigma_mps, 1e-3) ** 2 / params.gust_time_constant_s,
+            2.0 * max(gust_sigma, 1e-3) ** 2 / params.gust_time_constant_s,
             params.force_bias_intensity_N2_per_s,
         ]
     )
@@ -424,7 +433,8 @@ def build_model(
     ref_sigma = p.reference_rate_sigma_mps
     if ref_sigma is None:
         ref_sigma = _UNPLANNED_RATE_SIGMA_MPS if use_plan else _reference_rate_sigma(setup)
-    A, B, G, W = _continuous_model(feel, spring, p, hp, hand, arm, ref_sigma)
+    gust_sigma = setup.gust_intensity if p.gust_sigma_mps is None else p.gust_sigma_mps
+    A, B, G, W = _continuous_model(feel, spring, p, hp, hand, arm, ref_sigma, gust_sigma)
     Phi, B2 = _discretise(A, B, dt_s)
     Gam, Gam_d = B2[:, 0].copy(), B2[:, 1].copy()
     # perceived outputs
@@ -527,7 +537,12 @@ def build_model(
         signal_sigma=sigma_R,
         delay_steps=N,
         control_unit="m" if hand else "N",
-        extra={"sigma_u": sigma_u, "spring_active": float(spring), "reference_rate_sigma_mps": ref_sigma},
+        extra={
+            "sigma_u": sigma_u,
+            "spring_active": float(spring),
+            "reference_rate_sigma_mps": ref_sigma,
+            "gust_sigma_mps": gust_sigma,
+        },
     )
 
 
