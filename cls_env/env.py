@@ -18,7 +18,7 @@ from hardware.params import EmulatorConfig, SpringProfile, get_profile
 from .aircraft import HeaveModel, HeaveParams
 from .drive_model import DriveParams
 from .gearing import Gearing
-from .gust import GustGenerator
+from .gust import LIGHT_TURBULENCE_SIGMA_W_MPS, GustGenerator
 from .host import ClsHost, HostSettings, damping_fraction, estimate_gravity_table
 from .period import SIG, fused_agent_step
 from .signals import bounds, markdown_table, observation_signals
@@ -111,7 +111,7 @@ class CLSCollectiveEnv(gym.Env):
     ## Arguments
 
     ``gym.make("CLSCollective-v0", profile="fly-by-wire", damping_setting=0.1,
-    friction_N=1.0, start="flight", starting_trim=0.5, gust_intensity=0.5, task="hover",
+    friction_N=1.0, start="flight", starting_trim=0.5, gust_intensity=0.772, task="hover",
     control_hz=1000, agent_hz=100, action_mode="force", max_grip_force_N=100.0,
     arm_mass_kg=2.0, arm_damping_Ns_per_m=15.0, arm_stiffness_N_per_m=300.0,
     render_mode=None)``
@@ -124,7 +124,8 @@ class CLSCollectiveEnv(gym.Env):
     * ``friction_N``: dynamic friction at the FRP, 0 to 10 N.
     * ``task``: ``"hover"``, ``"vertical"`` (vertical manoeuvre), ``"pirouette"``, ``"circuit"``;
       ``task_options`` go to :func:`cls_env.tasks.make_task` (e.g. ``{"variant": "ftr_held"}``).
-    * ``gust_intensity``: rms vertical gust (Dryden), m/s.
+    * ``gust_intensity``: rms vertical gust (Dryden), m/s; default MIL-F-8785C light
+      turbulence at low altitude, 0.1 × 15 kt = 0.772 m/s (:mod:`cls_env.gust`).
     * ``emulator_config``: a :class:`hardware.params.EmulatorConfig` for the emulated CLS.
     * ``backend_options``: for ``CLSCollectiveUDP-v0``, keyword arguments of
       :class:`hardware.cls2sim.client.Cls2SimBackend` (``host``, ``port``, ``message_id``,
@@ -153,7 +154,7 @@ class CLSCollectiveEnv(gym.Env):
         friction_N: float = 1.0,
         start: str = "flight",
         starting_trim: float = 0.5,
-        gust_intensity: float = 0.5,
+        gust_intensity: float = LIGHT_TURBULENCE_SIGMA_W_MPS,
         task: str = "hover",
         task_options: dict[str, Any] | None = None,
         control_hz: int = 1000,

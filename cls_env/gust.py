@@ -22,8 +22,13 @@ one-sided temporal spectrum is [(m/s)² per rad/s]::
 and the shaping filter driven by unit-intensity white noise (E[η(t)η(s)] = δ(t − s)) is
 ``H(s) = σ_w √T (1 + √3 T s) / (1 + T s)²``, which has exactly variance σ_w².
 
-Default intensity σ_w = 0.5 m/s (chosen: light turbulence; MIL-F-8785C's low-altitude light
-level has W₂₀ = 15 kt, σ_w = 0.1 W₂₀ ≈ 0.77 m/s, so 0.5 m/s is a mild day near the ground).
+Default intensity: light turbulence at low altitude, MIL-F-8785C's W₂₀ = 15 kt, so
+σ_w = 0.1 W₂₀ = 0.772 m/s (:data:`LIGHT_TURBULENCE_SIGMA_W_MPS`); moderate is W₂₀ = 30 kt,
+σ_w = 1.54 m/s (:data:`MODERATE_TURBULENCE_SIGMA_W_MPS`). Light turbulence is the default
+because it is the weakest cited level that makes holding a hover a control task: in calmer
+air (0.5 m/s) hands-off hovers can stay within the adequate band and a pilot can hold the
+lever inside its 0.5 mm detent for all but a few seconds of a 36 s hover, so the run
+exercises too little of the force feel to judge it (the fidelity metric's "insufficient").
 
 Discretisation is exact in the covariance sense (Van Loan, IEEE TAC 23(3), 1978): the sampled
 sequence has the autocovariance of the continuous process at the sample instants. Each step
@@ -53,8 +58,12 @@ import numpy as np
 from numba import njit
 from scipy.linalg import expm, solve_continuous_lyapunov
 
+from .tasks import KT_TO_MPS
+
 __all__ = [
     "FT_TO_M",
+    "LIGHT_TURBULENCE_SIGMA_W_MPS",
+    "MODERATE_TURBULENCE_SIGMA_W_MPS",
     "DrydenParams",
     "GustGenerator",
     "dryden_psd",
@@ -66,6 +75,10 @@ __all__ = [
 ]
 
 FT_TO_M = 0.3048
+#: MIL-F-8785C low-altitude model, σ_w = 0.1 W₂₀: light turbulence, W₂₀ = 15 kt [m/s]
+LIGHT_TURBULENCE_SIGMA_W_MPS = 0.1 * 15.0 * KT_TO_MPS
+#: moderate turbulence, W₂₀ = 30 kt [m/s]
+MODERATE_TURBULENCE_SIGMA_W_MPS = 0.1 * 30.0 * KT_TO_MPS
 _LOW_ALTITUDE_LIMIT_M = 1000.0 * FT_TO_M
 
 GUST_STATE_SIZE = 2
@@ -86,7 +99,7 @@ class DrydenParams:
     Attributes
     ----------
     intensity_mps : float
-        σ_w, rms vertical gust [m/s], ≥ 0. Default 0.5 m/s (chosen, light turbulence).
+        σ_w, rms vertical gust [m/s], ≥ 0. Default: light turbulence, 0.772 m/s.
     reference_height_m : float
         Height that sets the length scale, L_w = h [m], > 0 and ≤ 1000 ft (the low-altitude
         form). Default 15 ft = 4.572 m, the vertical manoeuvre's start height (PARAMETERS §5).
@@ -97,7 +110,7 @@ class DrydenParams:
         (chosen; see the module docstring).
     """
 
-    intensity_mps: float = 0.5
+    intensity_mps: float = LIGHT_TURBULENCE_SIGMA_W_MPS
     reference_height_m: float = 15.0 * FT_TO_M
     length_scale_floor_m: float = 10.0 * FT_TO_M
     reference_speed_mps: float = 5.0

@@ -20,6 +20,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from cls_env.gust import LIGHT_TURBULENCE_SIGMA_W_MPS
 from hardware.params import DAMPING_BASE_NS_PER_MM, EmulatorConfig, SpringProfile, get_profile
 
 __all__ = [
@@ -145,7 +146,7 @@ class FlightSetup:
     friction_N : float
         Dynamic friction at the FRP [N].
     gust_intensity : float
-        rms vertical gust σ_w [m/s].
+        rms vertical gust σ_w [m/s]; default MIL-F-8785C light turbulence, 0.772 m/s.
     action_mode : str
         ``"force"`` (grip force) or ``"hand"`` (hand position through the arm impedance).
     max_grip_force_N : float
@@ -163,7 +164,7 @@ class FlightSetup:
     profile: str = "fly-by-wire"
     damping_setting: float = 0.1
     friction_N: float = 1.0
-    gust_intensity: float = 0.5
+    gust_intensity: float = LIGHT_TURBULENCE_SIGMA_W_MPS
     action_mode: str = "force"
     max_grip_force_N: float = 100.0
     arm_mass_kg: float = 2.0

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from cls_env.fidelity import FORCE_ERROR_MAX_LIMIT_N, FORCE_ERROR_MEAN_LIMIT_N
+from cls_env.gust import LIGHT_TURBULENCE_SIGMA_W_MPS
 
 from .base import FlightSetup
 from .flight import PILOTS, fly, fly_setup_for
@@ -98,7 +99,7 @@ def grid(
     profiles: Sequence[str] = ("fly-by-wire",),
     damping_settings: Sequence[float] = (0.1,),
     friction_N: Sequence[float] = (1.0,),
-    gust_intensities: Sequence[float] = (0.5,),
+    gust_intensities: Sequence[float] = (LIGHT_TURBULENCE_SIGMA_W_MPS,),
     pirouette_variants: Sequence[str] | None = None,
     task_options: dict[str, dict[str, Any]] | None = None,
     base: FlightSetup | None = None,

@@ -11,6 +11,8 @@ import json
 import os
 from typing import Any
 
+from ..gust import LIGHT_TURBULENCE_SIGMA_W_MPS
+
 TASKS = ("hover", "vertical", "pirouette", "circuit")
 PILOT_CHOICES = ("ocm", "tracker", "release", "sweep", "retrim", "none")
 
@@ -22,7 +24,7 @@ def run_fly(
     profile: str = "fly-by-wire",
     damping_setting: float = 0.1,
     friction_N: float = 1.0,
-    gust_intensity: float = 0.5,
+    gust_intensity: float = LIGHT_TURBULENCE_SIGMA_W_MPS,
     ftr_held: bool = False,
     backend: str = "emulator",
     host: str = "127.0.0.1",
@@ -192,7 +194,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profile", default="fly-by-wire", choices=["fly-by-wire", "nextgen", "classic"])
     p.add_argument("--damping-setting", type=float, default=0.1)
     p.add_argument("--friction", type=float, default=1.0, help="dynamic friction at the FRP [N]")
-    p.add_argument("--gust", type=float, default=0.5, help="rms vertical gust [m/s]")
+    p.add_argument(
+        "--gust",
+        type=float,
+        default=LIGHT_TURBULENCE_SIGMA_W_MPS,
+        help="rms vertical gust [m/s] (default: MIL-F-8785C light turbulence, 0.772)",
+    )
     p.add_argument(
         "--ftr-held", action="store_true", help="pirouette with FTR held (the paper's second case)"
     )

@@ -16,6 +16,8 @@ from cls_env.gust import (
     G_L10,
     G_L11,
     G_PHI,
+    LIGHT_TURBULENCE_SIGMA_W_MPS,
+    MODERATE_TURBULENCE_SIGMA_W_MPS,
     DrydenParams,
     GustGenerator,
     dryden_autocovariance,
@@ -35,7 +37,9 @@ def long_record() -> tuple[GustGenerator, np.ndarray]:
 
 def test_defaults_follow_the_low_altitude_form() -> None:
     p = DrydenParams()
-    assert p.intensity_mps == 0.5
+    # MIL-F-8785C low altitude: σ_w = 0.1 W₂₀, light W₂₀ = 15 kt, moderate 30 kt
+    assert p.intensity_mps == pytest.approx(0.1 * 15 * 1852 / 3600) == LIGHT_TURBULENCE_SIGMA_W_MPS
+    assert pytest.approx(2 * LIGHT_TURBULENCE_SIGMA_W_MPS) == MODERATE_TURBULENCE_SIGMA_W_MPS
     assert p.length_scale_m == pytest.approx(15 * 0.3048)  # L_w = h at 15 ft
     assert DrydenParams(reference_height_m=1.0).length_scale_m == pytest.approx(3.048)  # floor
     assert p.time_constant_s == pytest.approx(15 * 0.3048 / 5.0)

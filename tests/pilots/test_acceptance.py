@@ -1,5 +1,5 @@
 """Acceptance of issue 5: synthetic pilots fly the ADS-33E tasks on the default emulated
-CLS (fly-by-wire, damping setting 0.1, 1 N friction, 0.5 m/s gust) and the force feel meets
+CLS (fly-by-wire, damping setting 0.1, 1 N friction, light turbulence: 0.772 m/s gust) and the force feel meets
 the paper's fidelity figures (mean ≤ 0.5 N, max ≤ 2 N from the breakout on).
 
 The OCM runs (10 seeds × hover, vertical, pirouette against the spring and with FTR held,
@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from cls_env.fidelity import FORCE_ERROR_MAX_LIMIT_N, FORCE_ERROR_MEAN_LIMIT_N
+from cls_env.gust import MODERATE_TURBULENCE_SIGMA_W_MPS
 from hardware.params import EmulatorConfig, InnerLoopParams
 from pilots.base import FlightSetup
 from pilots.campaign import grid, run_campaign, summarise
@@ -57,13 +58,6 @@ def test_ocm_flies_the_task_to_at_least_adequate(ocm_rows, task, variant):
         )
 
 
-#: Constant-height tasks flown against the spring in a 0.5 m/s gust keep the lever in its
-#: detent most of the time: in some seeds the OCM is out of the detent for less than the
-#: 5 s the metric needs for a verdict (measured: hover seed 6 4.6 s, pirouette seed 9
-#: 4.8 s). Those runs are "insufficient", not passes; their figures are still checked.
-MAY_BE_INSUFFICIENT = {("hover", "against_spring"), ("pirouette", "against_spring")}
-
-
 @pytest.mark.parametrize(("task", "variant"), CASES)
 def test_force_feel_meets_the_paper_figures_under_the_ocm(ocm_rows, task, variant, capsys):
     rows = _case(ocm_rows, task, variant)
@@ -77,10 +71,9 @@ def test_force_feel_meets_the_paper_figures_under_the_ocm(ocm_rows, task, varian
     if insufficient:
         with capsys.disabled():
             print(f"\n{task}/{variant}: insufficient engaged time (seed, s): {insufficient}")
-    if (task, variant) in MAY_BE_INSUFFICIENT:
-        assert len(insufficient) <= 3, insufficient
-    else:
-        assert not insufficient, insufficient
+    # every run out of the detent long enough (5 s) for a verdict: "insufficient" fails
+    assert not insufficient, insufficient
+    assert all(r["force_error_status"] == "pass" for r in rows)
 
 
 @pytest.mark.parametrize("pilot", ["release", "sweep", "retrim"])
@@ -106,19 +99,25 @@ def test_workload_proxies_side_by_side_per_task(ocm_rows, scripted_rows, capsys)
     assert all(r["ftr_uses"] == 1 for r in ocm_rows if r["variant"] == "ftr_held")
 
 
-# Do-nothing pilot. At the default 0.5 m/s gust, hands off leaves the hover inadequate in
-# 8 of seeds 0-11 and adequate in 4 (measured); PARAMETERS §4 asks only that doing nothing
-# must not score *desired*. At 1.0 m/s (moderate turbulence) every seed 0-9 is inadequate.
-@pytest.mark.parametrize("seed", range(12))
-def test_do_nothing_pilot_never_scores_desired_in_hover_gusts(seed):
-    r = fly(FlightSetup(task="hover", gust_intensity=0.5), "none", seed)
-    assert r.metrics.performance != "desired"
-    assert r.metrics.force_error.status == "insufficient"  # no breakout: nothing to judge
+# Do-nothing pilot in the default light turbulence (0.772 m/s): hands off, the hover's
+# worst height error over seeds 0-11 is 3.9-19.5 ft (measured), inadequate (> 4 ft) in 11
+# of 12 and adequate (3.87 ft, seed 6) in one: a random gust history can happen to be kind.
+# The spec: never desired (PARAMETERS §4), inadequate as a rule; in moderate turbulence
+# (1.54 m/s) always inadequate.
+def test_do_nothing_pilot_is_inadequate_in_hover_gusts():
+    rs = [fly(FlightSetup(task="hover"), "none", s) for s in range(12)]
+    grades = [r.metrics.performance for r in rs]
+    assert "desired" not in grades, grades
+    assert grades.count("inadequate") >= 10, grades
+    assert all(r.metrics.force_error.status == "insufficient" for r in rs)  # no breakout: nothing to judge
 
 
 def test_do_nothing_pilot_is_inadequate_in_moderate_gusts():
     grades = [
-        fly(FlightSetup(task="hover", gust_intensity=1.0), "none", s).metrics.performance for s in range(10)
+        fly(
+            FlightSetup(task="hover", gust_intensity=MODERATE_TURBULENCE_SIGMA_W_MPS), "none", s
+        ).metrics.performance
+        for s in range(10)
     ]
     assert grades.count("inadequate") == 10, grades
 

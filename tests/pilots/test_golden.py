@@ -39,7 +39,7 @@ EVERY = 50  # 1 kHz -> 20 Hz
 CASES = {
     "scripted_doublet": (FlightSetup(gust_intensity=0.0), "doublet", 3, {"m": 5e-5, "N": 0.05, "h": 0.02}),
     "ocm_hover": (
-        FlightSetup(task="hover", task_options={"hold_s": 6.0}),
+        FlightSetup(task="hover", task_options={"hold_s": 6.0}, gust_intensity=0.5),
         "ocm",
         7,
         {"m": 5e-4, "N": 0.5, "h": 0.05},
