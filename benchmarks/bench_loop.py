@@ -112,6 +112,19 @@ def test_bench_emulator_compiled_run(benchmark):
         assert per_period <= 20e-6, "emulator slower than 50x real time"
 
 
+def test_bench_emulator_compiled_run_moving_lever(benchmark):
+    """As above with the lever moving (a 1.3 Hz hand force of +-6 N m): no stiction, the
+    current loop's rotor speed is never zero (the at-rest run above is the cheaper case)."""
+    emu = EmulatorBackend(EmulatorConfig(), np.random.default_rng(0))
+    hand = 6.0 * np.sin(2 * np.pi * 1.3 * np.arange(1000) * 1e-3)
+    emu.run(Commands(), hand)
+    benchmark.pedantic(emu.run, args=(Commands(), hand), rounds=30, iterations=1)
+    if benchmark.enabled:
+        per_period = float(np.median(benchmark.stats.stats.data)) / 1000
+        print(f"emulator, moving lever: {per_period * 1e6:.2f} us per 1 ms period = {TS / per_period:.0f}x")
+        assert per_period <= 20e-6, "emulator slower than 50x real time"
+
+
 def test_bench_full_control_period(benchmark):
     host, heave = _host()
     for k in range(500):
@@ -154,11 +167,15 @@ def test_bench_batch_of_envs(benchmark):
     }
     for _ in range(5):
         vec.step(a)
-    benchmark.pedantic(vec.step, args=(a,), rounds=30 if benchmark.enabled else 3, iterations=1)
+    benchmark.pedantic(vec.step, args=(a,), rounds=128 if benchmark.enabled else 3, iterations=1)
     if benchmark.enabled:
         med = float(np.median(benchmark.stats.stats.data))
+        mean = float(np.mean(benchmark.stats.stats.data))
         factor = n * 0.01 / med
-        print(f"{n} envs: {med * 1e3:.1f} ms per agent step = {factor:.0f}x real time in aggregate")
+        print(
+            f"{n} envs: {med * 1e3:.2f} ms per agent step (median; mean {mean * 1e3:.2f} ms) = "
+            f"{factor:.0f}x real time in aggregate"
+        )
         assert factor >= 2000, f"batch of {n} envs at {factor:.0f}x real time, target 2000x"
     vec.close()
 

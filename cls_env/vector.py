@@ -9,6 +9,16 @@ copied into the row), so a batch env starts exactly where a single env would.
 
 Autoreset follows gymnasium's default ``NEXT_STEP`` mode: the step after an episode ends
 resets that env (its action is ignored) and returns the first observation.
+
+Random numbers. Each row draws its sensor noise and gusts from its own env's generators,
+exactly the numbers a single env seeded the same way would use, but in blocks of up to
+``NOISE_STEPS`` agent steps (one Python call per row per block instead of per step; the
+blocks of different rows end on different steps, so every step refills about
+``num_envs / NOISE_STEPS`` rows). Both streams are block-split invariant (``take_noise``,
+``GustGenerator.block``), so a row sees the same sequence as a single env. Before a row
+resets without a seed (autoreset), its env's generator is rewound to where a single env's
+would be (the state at the block start, then the draws of the steps actually run), so the
+reset draws the same initial state and the row keeps reproducing the single env.
 """
 
 from __future__ import annotations
@@ -23,7 +33,10 @@ from numba import njit, prange
 from .env import CLSCollectiveEnv, build_observation
 from .period import SIG, fused_agent_step
 
-__all__ = ["CLSCollectiveVectorEnv", "fused_batch_step"]
+__all__ = ["CLSCollectiveVectorEnv", "fused_batch_step", "NOISE_STEPS"]
+
+#: agent steps of sensor noise and gust drawn per row at a time
+NOISE_STEPS = 64
 
 
 @njit(cache=True, parallel=True)
@@ -32,16 +45,21 @@ def fused_batch_step(
     d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,
     hs, hbuf, hp, gust,
     ftr, ptr, tb_up, tb_down, hand_mode, u_hand, arm_m, arm_c, arm_k, fmax,
-    cmd, sig, rec, active,
+    cmd, sig, rec, active, offset,
 ):  # fmt: skip
-    """:func:`fused_agent_step` for every row ``i`` with ``active[i]``, in parallel."""
+    """:func:`fused_agent_step` for every row ``i`` with ``active[i]``, in parallel.
+
+    ``noise_f``, ``noise_a``, ``gust`` hold blocks of periods per row; row ``i`` uses the
+    ``rec.shape[1]`` periods from ``offset[i]``."""
+    n = rec.shape[1]
     for i in prange(es.shape[0]):
         if not active[i]:
             continue
+        o = offset[i]
         fused_agent_step(
-            es[i], ep, eg_theta, eg_torque, ecmd[i], noise_f[i], noise_a[i],
+            es[i], ep, eg_theta, eg_torque, ecmd[i], noise_f[i, o : o + n], noise_a[i, o : o + n],
             d[i], dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry[i], raux[i], rp, dt,
-            hs[i], hbuf[i], hp, gust[i],
+            hs[i], hbuf[i], hp, gust[i, o : o + n],
             ftr[i], ptr[i], tb_up[i], tb_down[i], hand_mode, u_hand[i], arm_m, arm_c, arm_k, fmax,
             cmd[i], sig[i], rec[i],
         )  # fmt: skip
@@ -89,9 +107,15 @@ class CLSCollectiveVectorEnv(VectorEnv):
         self.cmd = np.zeros((N, 7))
         self.sig = np.zeros((N, SIG.size))
         self.rec = np.zeros((N, self._n, SIG.size))
-        self.noise_f = np.zeros((N, self._n, n_loop))
-        self.noise_a = np.zeros((N, self._n))
-        self.gust = np.zeros((N, self._n))
+        # per-row blocks of noise and gust (module doc): periods [_pos, _len) not yet used
+        L = NOISE_STEPS * self._n
+        self.noise_f = np.zeros((N, L, n_loop))
+        self.noise_a = np.zeros((N, L))
+        self.gust = np.zeros((N, L))
+        self._pos = np.zeros(N, dtype=np.int64)
+        self._len = np.zeros(N, dtype=np.int64)
+        self._blk_rng: list = [None] * N  # (env rng state, gust filter state) at block start
+        self._blk_used = np.zeros(N, dtype=np.int64)  # periods of the block already run
         self._done = np.zeros(N, dtype=bool)
         self._airborne = np.zeros(N, dtype=bool)
         self._rng = np.random.default_rng()
@@ -110,10 +134,42 @@ class CLSCollectiveVectorEnv(VectorEnv):
 
     def _reset_row(self, i: int, seed: int | None = None, options: dict | None = None) -> np.ndarray:
         e = self.envs[i]
+        if seed is None:
+            self._rewind_rng(i)
         ob = e.reset(seed=seed, options=options)[0]
         self._load_row(i)
         self._airborne[i] = e._airborne
+        # the first block after a reset is 1..NOISE_STEPS steps long (by row), so that the
+        # rows' refills spread evenly over the steps
+        self._pos[i] = self._len[i] = 0
+        self._blk_rng[i] = None
         return ob
+
+    def _rewind_rng(self, i: int) -> None:
+        """Put row ``i``'s env generator where a single env's would be: at the state of
+        the block start, advanced by the gust draws of the periods actually run."""
+        saved = self._blk_rng[i]
+        if saved is None:
+            return
+        e = self.envs[i]
+        rng_state, gust_state = saved
+        e.np_random.bit_generator.state = rng_state
+        e._gust.state[:] = gust_state
+        e._gust.block(int(self._pos[i]))
+        self._blk_rng[i] = None
+
+    def _refill(self, i: int) -> None:
+        """Draw row ``i``'s next block of sensor noise and gust from its env's streams."""
+        e, n = self.envs[i], self._n
+        steps = NOISE_STEPS if self._len[i] > 0 else 1 + i % NOISE_STEPS
+        m = steps * n
+        self._blk_rng[i] = (e.np_random.bit_generator.state, e._gust.state.copy())
+        nf, na = e.backend.take_noise(m)
+        self.noise_f[i, :m] = nf
+        self.noise_a[i, :m] = na
+        self.gust[i, :m] = e._gust.block(m)
+        self._pos[i] = 0
+        self._len[i] = m
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         if seed is None:
@@ -153,10 +209,9 @@ class CLSCollectiveVectorEnv(VectorEnv):
         else:
             u = grip * fmax
         active = ~self._done
-        for i in np.nonzero(active)[0]:  # sensor noise and gusts, from each env's own streams
-            e = self.envs[i]
-            self.noise_f[i], self.noise_a[i] = e.backend.take_noise(n)
-            self.gust[i] = e._gust.block(n)
+        # sensor noise and gusts from each env's own streams, refilled block by block
+        for i in np.nonzero(active & (self._pos + n > self._len))[0]:
+            self._refill(int(i))
         fused_batch_step(
             self.es, self.ep, self.eg_theta, self.eg_torque, self.ecmd, self.noise_f, self.noise_a,
             self.d, e0.host.drive_params_array, e0.host.gx, e0.host.gy, e0.host.hc, *e0.host.tables,
@@ -164,8 +219,9 @@ class CLSCollectiveVectorEnv(VectorEnv):
             self.hs, self.hbuf, e0.heave.p, self.gust,
             ints["ftr"] == 1, ints["ptr"] == 1, ints["trim"] == 1, ints["trim"] == 2,
             1 if e0.action_mode == "hand" else 0, u, m_arm, c_arm, k_arm, fmax,
-            self.cmd, self.sig, self.rec, active,
+            self.cmd, self.sig, self.rec, active, self._pos,
         )  # fmt: skip
+        self._pos[active] += n
         # observation, reward and termination for all rows at once (the task functions
         # and their numbers are the single env's: cls_env.tasks, CLSCollectiveEnv)
         task = e0.task

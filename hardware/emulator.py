@@ -40,9 +40,20 @@ from .lever import backlash_step, rigid_step
 from .lookup import lut
 from .model_follower import model_follower_step
 from .params import EmulatorConfig
-from .pmsm import electromagnetic_torque, zoh_dq_step_e
+from .pmsm import ZC_SIZE, electromagnetic_torque, zoh_constants, zoh_dq_step_e, zoh_dq_step_fast
 
-__all__ = ["EmulatorBackend", "pack_params", "emulator_period", "command_vector", "S", "C", "Trace"]
+__all__ = [
+    "EmulatorBackend",
+    "pack_params",
+    "emulator_period",
+    "emulator_period_reference",
+    "emulator_run",
+    "emulator_run_reference",
+    "command_vector",
+    "S",
+    "C",
+    "Trace",
+]
 
 
 #: parameter vector layout
@@ -101,6 +112,32 @@ P = _layout(
     "E_SH",
     "C_LEV",
     "T_LEV",
+    # derived constants of the fast kernel (pack_params; reciprocals and products)
+    "INV_R",
+    "INV_N",
+    "PN",
+    "INV_MENC",
+    "INV_FQ",
+    "INV_ENCQ",
+    "INV_NDTL",
+    "INV_KT",
+    "INV_KV",
+    "DT_KI_V",
+    "TK_D",
+    "TK_Q",
+    "INV_KP_D",
+    "INV_KP_Q",
+    "UMAX2",
+    "DTJ",
+    "FRJ",
+    "INV_FDEN",
+    "INV_DT_C",
+    "INV_DT_L",
+    "DT_M",
+    "INV_DETENT",
+    # the ZOH step's constants (pmsm.zoh_constants), ZC_SIZE slots from here
+    "ZC",
+    *(f"ZC{i}" for i in range(1, ZC_SIZE)),
 )
 #: state vector layout (public: tests and diagnostics read it by name)
 S = _layout(
@@ -215,10 +252,39 @@ def pack_params(cfg: EmulatorConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray
     p[P.NOISE_ON] = 1.0 if cfg.sensor_noise else 0.0
     # exp(s h) of the dq step, s = -(R/2)(1/L_d + 1/L_q): constant for given R, L, h
     p[P.E_SH] = math.exp(-0.5 * m.R_s_ohm * (1.0 / m.L_d_H + 1.0 / m.L_q_H) * dt_c)
+    _pack_derived(p)
     gx, gf = lev.gravity_table(pr.travel_mm)
     # gravity table in hinge units: angle (rad) -> torque (N m)
     g_theta = np.arcsin(np.clip(gx / r, -0.99, 0.99))
     return p, np.ascontiguousarray(g_theta), np.ascontiguousarray(gf * r)
+
+
+def _pack_derived(p: np.ndarray) -> None:
+    """The fast kernel's derived constants (reciprocals, products) from the primary slots."""
+    N, poles = p[P.GEAR], p[P.POLES]
+    p[P.INV_R] = 1.0 / p[P.R_FRP]
+    p[P.INV_N] = 1.0 / N
+    p[P.PN] = poles * N
+    p[P.INV_MENC] = 1.0 / p[P.MENC_Q]
+    p[P.INV_FQ] = 1.0 / p[P.F_QUANT]
+    p[P.INV_ENCQ] = 1.0 / p[P.ENC_Q]
+    p[P.INV_NDTL] = 1.0 / (N * p[P.DT_L])
+    p[P.INV_KT] = 1.0 / (N * 1.5 * poles * p[P.PSI])
+    p[P.INV_KV] = 1.0 / p[P.KV]
+    p[P.DT_KI_V] = p[P.DT_L] * p[P.KI_V]
+    p[P.TK_D] = p[P.DT_C] * p[P.KI_D]
+    p[P.TK_Q] = p[P.DT_C] * p[P.KI_Q]
+    p[P.INV_KP_D] = 1.0 / p[P.KP_D]
+    p[P.INV_KP_Q] = 1.0 / p[P.KP_Q]
+    p[P.UMAX2] = p[P.UMAX] * p[P.UMAX]
+    p[P.DTJ] = p[P.DT_C] / p[P.J_TOTAL]
+    p[P.FRJ] = p[P.DTJ] * p[P.T_HW]
+    p[P.INV_FDEN] = 1.0 / (1.0 + p[P.DTJ] * p[P.C_HW])
+    p[P.INV_DT_C] = 1.0 / p[P.DT_C]
+    p[P.INV_DT_L] = 1.0 / p[P.DT_L]
+    p[P.DT_M] = p[P.DT_L] / p[P.M_REF]
+    p[P.INV_DETENT] = 1.0 / p[P.DETENT] if p[P.DETENT] > 0.0 else math.inf
+    p[P.ZC : P.ZC + ZC_SIZE] = zoh_constants(p[P.R], p[P.LD], p[P.LQ], p[P.PSI], p[P.DT_C])
 
 
 @njit(cache=True, error_model="numpy")
@@ -252,9 +318,344 @@ def _quantise(x, q):
     return math.floor(x / q + 0.5) * q
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
 def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a):
-    """Advance the emulated CLS by one control period, in place.
+    """Advance the emulated CLS by one control period, in place (the fast kernel).
+
+    ``s`` state vector (layout ``S``), ``p`` parameters (``pack_params``), gravity table
+    in hinge units, ``cmd`` command vector (layout ``C``), ``hand_torque`` (N m at the hinge),
+    ``noise_f`` uniform(-1, 1) draws, one per outer-loop step, for the load cell,
+    ``noise_a`` one standard-normal draw for the accelerometer.
+
+    The model of :func:`emulator_period_reference`, computed with fewer operations:
+
+    * the current sensor's Park transform with the *measured* angle after the inverse
+      Park/Clarke with the true one (and the inverter's pair the other way) is, exactly,
+      a rotation by the angle error ``delta = measured - true`` electrical angle, so the
+      kernel rotates by ``delta`` (its cos/sin from the series; ``|delta|`` is at most half
+      a motor-encoder count times the pole pairs, ~2e-6 rad) and needs no cos/sin of the
+      rotor angle at all;
+    * the ZOH step uses precomputed speed-independent constants and series for its
+      cos/sin (:func:`hardware.pmsm.zoh_dq_step_fast`); ``cos(asin(x))`` is
+      ``sqrt(1 - x^2)``;
+    * divisions by constants are multiplications by precomputed reciprocals; the PI
+      anti-windup terms that are exactly zero when the voltage (torque) is not limited
+      are skipped.
+
+    Each of these changes the result by rounding only; the trajectories agree with the
+    reference kernel to the tolerances tested in ``tests/hardware/test_fast_path.py``.
+    """
+    r = p[_P.R_FRP]
+    inv_r = p[_P.INV_R]
+    N = p[_P.GEAR]
+    inv_N = p[_P.INV_N]
+    pN = p[_P.PN]
+    dt_l = p[_P.DT_L]
+    dt_c = p[_P.DT_C]
+    n_loop = int(p[_P.N_LOOP])
+    n_cur = int(p[_P.N_CUR])
+    inv_ncur = 1.0 / n_cur
+    poles = p[_P.POLES]
+    backlash = p[_P.HALF_BACKLASH] > 0.0
+    noise_on = p[_P.NOISE_ON] > 0.0
+    decouple = p[_P.DECOUPLE] > 0.0
+    menc_q = p[_P.MENC_Q]
+    inv_menc = p[_P.INV_MENC]
+    f_quant = p[_P.F_QUANT]
+    inv_fq = p[_P.INV_FQ]
+    f_noise = p[_P.F_NOISE]
+    vel_alpha = p[_P.VEL_ALPHA]
+    inv_ndtl = p[_P.INV_NDTL]
+    kpos = p[_P.KPOS]
+    kv = p[_P.KV]
+    inv_kv = p[_P.INV_KV]
+    dt_ki_v = p[_P.DT_KI_V]
+    t_max = p[_P.TMAX]
+    inv_kt = p[_P.INV_KT]
+    imax = p[_P.IMAX]
+    j_drive = p[_P.J_DRIVE]
+    j_lever = p[_P.J_LEVER]
+    kp_d = p[_P.KP_D]
+    kp_q = p[_P.KP_Q]
+    tk_d = p[_P.TK_D]
+    tk_q = p[_P.TK_Q]
+    inv_kp_d = p[_P.INV_KP_D]
+    inv_kp_q = p[_P.INV_KP_Q]
+    u_max = p[_P.UMAX]
+    umax2 = p[_P.UMAX2]
+    L_d = p[_P.LD]
+    L_q = p[_P.LQ]
+    psi = p[_P.PSI]
+    kte = 1.5 * poles
+    dL = L_d - L_q
+    dtJ = p[_P.DTJ]
+    frJ = p[_P.FRJ]
+    inv_fden = p[_P.INV_FDEN]
+    inv_dt_c = p[_P.INV_DT_C]
+    th_stop = p[_P.THETA_STOP]
+    k_stop = p[_P.K_STOP]
+    c_stop = p[_P.C_STOP]
+    z = p[_P.ZC : _P.ZC + ZC_SIZE]
+    # model follower: constants of this period (the commands are held over it)
+    m_ref = p[_P.M_REF]
+    dt_m = p[_P.DT_M]
+    inv_dt_l = p[_P.INV_DT_L]
+    preload = p[_P.PRELOAD]
+    gradient = p[_P.GRADIENT]
+    detent = p[_P.DETENT]
+    inv_detent = p[_P.INV_DETENT]
+    half_travel = p[_P.HALF_TRAVEL]
+    k_mf = p[_P.K_MF_STOP]
+    c_mf = p[_P.C_MF_STOP]
+
+    th_l = s[_S.TH_L]
+    om_l = s[_S.OM_L]
+    th_d = s[_S.TH_D]
+    om_d = s[_S.OM_D]
+    i_d = s[_S.ID]
+    i_q = s[_S.IQ]
+    int_d = s[_S.INT_D]
+    int_q = s[_S.INT_Q]
+    x_ref = s[_S.XREF]
+    v_ref = s[_S.VREF]
+    a_ref = s[_S.AREF]
+    int_v = s[_S.INT_V]
+    om_est = s[_S.OM_EST]
+    thm_prev = s[_S.THM_PREV]
+    t_cell_acc = s[_S.TCELL]
+    alpha_l_acc = s[_S.ALPHA_L]
+    u_d = s[_S.UD]
+    u_q = s[_S.UQ]
+    te = s[_S.TE]
+    t_cmd = s[_S.TCMD]
+    iq_ref = s[_S.IQREF]
+    t_ref = 0.0
+    sat_v = 0.0
+    sat_t = 0.0
+    f_meas = s[_S.F_MEAS]
+
+    F_fric = cmd[_C.FRIC_N]
+    c_damp = cmd[_C.DAMP]
+    k_spring = cmd[_C.SPRING_GAIN]
+    F_off = cmd[_C.OFFSET_N]
+    anchor = cmd[_C.ANCHOR_M]
+    fr_mf = dt_m * F_fric
+    inv_mf_den = 1.0 / (1.0 + dt_l * c_damp / m_ref)
+
+    for _ in range(n_loop):
+        # --- sensors sampled at the outer-loop rate -------------------------------
+        f_true = t_cell_acc * inv_r
+        if noise_on:
+            f_true += f_noise * noise_f[_]
+            f_meas = math.floor(f_true * inv_fq + 0.5) * f_quant
+        else:
+            f_meas = f_true
+        thm_meas = math.floor(N * th_d * inv_menc + 0.5) * menc_q
+        om_raw = (thm_meas - thm_prev) * inv_ndtl
+        thm_prev = thm_meas
+        om_est += vel_alpha * (om_raw - om_est)
+        th_meas = thm_meas * inv_N
+
+        # --- outer loop: model follower (model_follower.model_follower_step) --------
+        dsp = x_ref - anchor
+        ad = abs(dsp)
+        if ad <= detent:
+            f_sp = preload * dsp * inv_detent
+        else:
+            f_sp = preload + gradient * (ad - detent)
+            if dsp <= 0.0:
+                f_sp = -f_sp
+        F_other = f_meas + F_off - k_spring * f_sp
+        if x_ref > half_travel:
+            f_st = k_mf * (x_ref - half_travel) + c_mf * v_ref
+            if f_st > 0.0:
+                F_other -= f_st
+        elif x_ref < -half_travel:
+            f_st = k_mf * (x_ref + half_travel) + c_mf * v_ref
+            if f_st < 0.0:
+                F_other -= f_st
+        a0 = v_ref + dt_m * F_other
+        if abs(a0) <= fr_mf:
+            v1 = 0.0
+        else:
+            v1 = (a0 - math.copysign(fr_mf, a0)) * inv_mf_den
+        x_ref = x_ref + dt_l * v1
+        a_ref = (v1 - v_ref) * inv_dt_l
+        v_ref = v1
+        sx = x_ref * inv_r
+        if sx > 0.99:
+            sx = 0.99
+        elif sx < -0.99:
+            sx = -0.99
+        th_ref = math.asin(sx)
+        inv_rc = inv_r / math.sqrt(1.0 - sx * sx)  # 1 / (r cos(th_ref))
+        om_ref = v_ref * inv_rc
+        al_ref = a_ref * inv_rc
+        # the drive torque that makes the lever follow the model (Figure 4's reference)
+        t_ref += (j_drive * al_ref - r * f_meas) * inv_N
+
+        # --- inner loop: P position, PI velocity, realised-torque anti-windup -------
+        v_cmd = om_ref + kpos * (th_ref - th_meas)
+        e_v = v_cmd - om_est
+        t_u = kv * e_v + int_v
+        if t_u > t_max:
+            t_cmd = t_max
+            sat_t += 1.0
+            int_v += dt_ki_v * (e_v + (t_cmd - t_u) * inv_kv)
+        elif t_u < -t_max:
+            t_cmd = -t_max
+            sat_t += 1.0
+            int_v += dt_ki_v * (e_v + (t_cmd - t_u) * inv_kv)
+        else:
+            t_cmd = t_u
+            int_v += dt_ki_v * e_v
+        iq_ref = t_cmd * inv_kt
+        if iq_ref > imax:
+            iq_ref = imax
+        elif iq_ref < -imax:
+            iq_ref = -imax
+
+        # gravity torque on the lever (evaluated at the outer-loop rate)
+        t_grav = lut(th_l, g_theta, g_torque)
+        t_ext = hand_torque + t_grav
+
+        t_cell_acc = 0.0
+        alpha_l_acc = 0.0
+        for _k in range(n_cur):
+            # --- FOC: the measured angle's error rotates the measured currents ------
+            thm_q = math.floor(N * th_d * inv_menc + 0.5) * menc_q
+            delta = poles * (thm_q - N * th_d)
+            d2 = delta * delta
+            cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0))
+            sd = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
+            w_e = pN * om_d
+            id_m = cd * i_d + sd * i_q
+            iq_m = cd * i_q - sd * i_d
+            # --- d/q PI with decoupling, circle limit, realised-voltage anti-windup --
+            e_d = -id_m
+            e_q = iq_ref - iq_m
+            ud_ref = kp_d * e_d + int_d
+            uq_ref = kp_q * e_q + int_q
+            if decouple:
+                ud_ref -= w_e * L_q * iq_m
+                uq_ref += w_e * (L_d * id_m + psi)
+            m2 = ud_ref * ud_ref + uq_ref * uq_ref
+            if m2 > umax2:
+                k = u_max / math.sqrt(m2)
+                u_d = ud_ref * k
+                u_q = uq_ref * k
+                sat_v += 1.0
+                int_d += tk_d * (e_d + (u_d - ud_ref) * inv_kp_d)
+                int_q += tk_q * (e_q + (u_q - uq_ref) * inv_kp_q)
+            else:
+                u_d = ud_ref
+                u_q = uq_ref
+                int_d += tk_d * e_d
+                int_q += tk_q * e_q
+            # inverter: controller-frame voltage -> true rotor frame
+            ud_p = cd * u_d - sd * u_q
+            uq_p = sd * u_d + cd * u_q
+            # --- PMSM: exact ZOH step ---------------------------------------------
+            te0 = (psi + dL * i_d) * i_q
+            i_d, i_q = zoh_dq_step_fast(i_d, i_q, ud_p, uq_p, w_e, z)
+            te = kte * 0.5 * (te0 + (psi + dL * i_d) * i_q)
+            # --- mechanics -----------------------------------------------------------
+            if backlash:
+                th_l, om_l, th_d, om_d, alpha_l, t_cell = backlash_step(
+                    th_l,
+                    om_l,
+                    th_d,
+                    om_d,
+                    N * te,
+                    hand_torque,
+                    t_grav,
+                    j_drive,
+                    j_lever,
+                    p[_P.C_HW] - p[_P.C_LEV],
+                    p[_P.T_HW] - p[_P.T_LEV],
+                    p[_P.C_LEV],
+                    p[_P.T_LEV],
+                    p[_P.K_GEAR],
+                    p[_P.C_GEAR],
+                    p[_P.HALF_BACKLASH],
+                    th_stop,
+                    k_stop,
+                    c_stop,
+                    dt_c,
+                )
+            else:
+                # rigid gear (lever.rigid_step): stops, implicit viscous + Coulomb friction
+                t_o = N * te + t_ext
+                if th_l > th_stop:
+                    t_s = -(k_stop * (th_l - th_stop) + c_stop * om_l)
+                    if t_s < 0.0:
+                        t_o += t_s
+                elif th_l < -th_stop:
+                    t_s = -(k_stop * (th_l + th_stop) + c_stop * om_l)
+                    if t_s > 0.0:
+                        t_o += t_s
+                a0 = om_l + dtJ * t_o
+                if abs(a0) <= frJ:
+                    om1 = 0.0
+                else:
+                    om1 = (a0 - math.copysign(frJ, a0)) * inv_fden
+                alpha_l = (om1 - om_l) * inv_dt_c
+                th_l = th_l + dt_c * om1
+                om_l = om1
+                t_cell = t_ext - j_lever * alpha_l
+                th_d = th_l
+                om_d = om_l
+            t_cell_acc += t_cell
+            alpha_l_acc += alpha_l
+        t_cell_acc *= inv_ncur
+        alpha_l_acc *= inv_ncur
+
+    s[_S.T] += n_loop * dt_l
+    s[_S.TH_L] = th_l
+    s[_S.OM_L] = om_l
+    s[_S.TH_D] = th_d
+    s[_S.OM_D] = om_d
+    s[_S.ID] = i_d
+    s[_S.IQ] = i_q
+    s[_S.INT_D] = int_d
+    s[_S.INT_Q] = int_q
+    s[_S.XREF] = x_ref
+    s[_S.VREF] = v_ref
+    s[_S.AREF] = a_ref
+    s[_S.INT_V] = int_v
+    s[_S.OM_EST] = om_est
+    s[_S.THM_PREV] = thm_prev
+    s[_S.TCELL] = t_cell_acc
+    s[_S.ALPHA_L] = alpha_l_acc
+    s[_S.UD] = u_d
+    s[_S.UQ] = u_q
+    s[_S.TE] = te
+    s[_S.TCMD] = t_cmd
+    s[_S.IQREF] = iq_ref
+    s[_S.TREF] = t_ref / n_loop
+    s[_S.SAT_V] = sat_v
+    s[_S.SAT_T] = sat_t
+    s[_S.HAND] = hand_torque
+    s[_S.STUCK] = 1.0 if v_ref == 0.0 else 0.0
+    s[_S.F_MEAS] = f_meas
+    # reported measurements (end of period): hinge encoder, load cell, rate, accelerometer
+    s[_S.MEAS_TH] = math.floor(th_l * p[_P.INV_ENCQ] + 0.5) * p[_P.ENC_Q] if noise_on else th_l
+    s[_S.MEAS_TQ] = f_meas * r
+    s[_S.MEAS_RATE] = om_est
+    acc = r * alpha_l_acc + p[_P.G] * math.cos(p[_P.ELEV] + th_l)
+    if noise_on:
+        acc += p[_P.ACC_BIAS] + p[_P.ACC_NOISE] * noise_a
+    s[_S.MEAS_ACC] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def emulator_period_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a):
+    """The reference kernel: one control period written step by step as the model reads
+    (Clarke/Park both ways, the ZOH step from R, L, h, divisions as written).
+    :func:`emulator_period` is the fast kernel every path runs; tests hold the two to the
+    same trajectories (``tests/hardware/test_fast_path.py``).
+
+    Advance the emulated CLS by one control period, in place.
 
     ``s`` state vector (layout ``S``), ``p`` parameters (``pack_params``), gravity table
     in hinge units, ``cmd`` command vector (layout ``C``), ``hand_torque`` (N m at the hinge),
@@ -521,6 +922,18 @@ def emulator_run(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a, re
     for k in range(n):
         row = k if per_period else 0
         emulator_period(s, p, g_theta, g_torque, cmd[row], hand_torque[k], noise_f[k], noise_a[k])
+        for j in range(rec_idx.shape[0]):
+            out[k, j] = s[rec_idx[j]]
+
+
+@njit(cache=True, error_model="numpy")
+def emulator_run_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a, rec_idx, out):
+    """:func:`emulator_run` with the reference kernel (:func:`emulator_period_reference`)."""
+    n = hand_torque.shape[0]
+    per_period = cmd.shape[0] == n and n > 1
+    for k in range(n):
+        row = k if per_period else 0
+        emulator_period_reference(s, p, g_theta, g_torque, cmd[row], hand_torque[k], noise_f[k], noise_a[k])
         for j in range(rec_idx.shape[0]):
             out[k, j] = s[rec_idx[j]]
 

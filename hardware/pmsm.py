@@ -19,7 +19,14 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["zoh_dq_step", "zoh_dq_step_e", "electromagnetic_torque", "dq_rhs"]
+__all__ = [
+    "zoh_dq_step",
+    "zoh_dq_step_e",
+    "zoh_constants",
+    "zoh_dq_step_fast",
+    "electromagnetic_torque",
+    "dq_rhs",
+]
 
 
 @njit(cache=True, error_model="numpy")
@@ -86,6 +93,98 @@ def zoh_dq_step_e(i_d, i_q, u_d, u_q, w_e, R, L_d, L_q, psi_f, h, e_sh):
     E21 = e * (c1 * a21)
     E22 = e * (c0 + c1 * m22)
     # forced part: A^-1 (E - I) b  (A is invertible: det = R^2/(Ld Lq) + w^2 > 0 for R > 0)
+    g1 = (E11 - 1.0) * b1 + E12 * b2
+    g2 = E21 * b1 + (E22 - 1.0) * b2
+    inv = 1.0 / det
+    f1 = inv * (a22 * g1 - a12 * g2)
+    f2 = inv * (-a21 * g1 + a11 * g2)
+    return E11 * i_d + E12 * i_q + f1, E21 * i_d + E22 * i_q + f2
+
+
+#: layout of the constants :func:`zoh_dq_step_fast` takes (from :func:`zoh_constants`)
+ZC_A11, ZC_A22, ZC_S, ZC_M11, ZC_M22, ZC_A11A22, ZC_S2, ZC_RQ, ZC_RD, ZC_INV_LD, ZC_INV_LQ = range(11)
+ZC_PSI, ZC_H, ZC_H2, ZC_E = 11, 12, 13, 14
+ZC_SIZE = 15
+
+
+def zoh_constants(R: float, L_d: float, L_q: float, psi_f: float, h: float) -> np.ndarray:
+    """The speed-independent parts of the ZOH step, computed once (layout ``ZC_*``)."""
+    z = np.zeros(ZC_SIZE)
+    a11 = -R / L_d
+    a22 = -R / L_q
+    s = 0.5 * (a11 + a22)
+    z[ZC_A11], z[ZC_A22], z[ZC_S] = a11, a22, s
+    z[ZC_M11], z[ZC_M22] = a11 - s, a22 - s
+    z[ZC_A11A22], z[ZC_S2] = a11 * a22, s * s
+    z[ZC_RQ], z[ZC_RD] = L_q / L_d, L_d / L_q
+    z[ZC_INV_LD], z[ZC_INV_LQ] = 1.0 / L_d, 1.0 / L_q
+    z[ZC_PSI], z[ZC_H], z[ZC_H2] = psi_f, h, h * h
+    z[ZC_E] = math.exp(-0.5 * R * (1.0 / L_d + 1.0 / L_q) * h)
+    return z
+
+
+@njit(cache=True, error_model="numpy", inline="always", fastmath={"contract"})
+def zoh_dq_step_fast(i_d, i_q, u_d, u_q, w_e, z):
+    """:func:`zoh_dq_step` with the speed-independent constants ``z`` precomputed
+    (:func:`zoh_constants`), one division and no transcendental function per step.
+
+    Same closed form. ``cos``/``sin`` (or ``cosh``/``sinh``) of ``q h`` come from their
+    series in ``y = disc h^2`` whenever ``|y| < 0.09`` (truncation below 1e-18, i.e. exact
+    in double precision; one current-loop step at any reachable speed is far below it),
+    for either sign of the discriminant (so unequal inductances at low speed need no
+    ``cosh``). Agrees with :func:`zoh_dq_step` to rounding (tested to 1e-12 relative).
+    """
+    a11 = z[ZC_A11]
+    a22 = z[ZC_A22]
+    a12 = w_e * z[ZC_RQ]
+    a21 = -w_e * z[ZC_RD]
+    b1 = u_d * z[ZC_INV_LD]
+    b2 = (u_q - w_e * z[ZC_PSI]) * z[ZC_INV_LQ]
+    det = z[ZC_A11A22] - a12 * a21
+    disc = z[ZC_S2] - det
+    h = z[ZC_H]
+    y = disc * z[ZC_H2]
+    if abs(y) < 0.09:
+        c0 = 1.0 + y * (1.0 / 2.0) * (
+            1.0
+            + y
+            * (1.0 / 12.0)
+            * (
+                1.0
+                + y
+                * (1.0 / 30.0)
+                * (1.0 + y * (1.0 / 56.0) * (1.0 + y * (1.0 / 90.0) * (1.0 + y * (1.0 / 132.0))))
+            )
+        )
+        c1 = h * (
+            1.0
+            + y
+            * (1.0 / 6.0)
+            * (
+                1.0
+                + y
+                * (1.0 / 20.0)
+                * (
+                    1.0
+                    + y
+                    * (1.0 / 42.0)
+                    * (1.0 + y * (1.0 / 72.0) * (1.0 + y * (1.0 / 110.0) * (1.0 + y * (1.0 / 156.0))))
+                )
+            )
+        )
+    elif disc < 0.0:
+        q = math.sqrt(-disc)
+        c0 = math.cos(q * h)
+        c1 = math.sin(q * h) / q
+    else:
+        q = math.sqrt(disc)
+        c0 = math.cosh(q * h)
+        c1 = math.sinh(q * h) / q
+    e = z[ZC_E]
+    E11 = e * (c0 + c1 * z[ZC_M11])
+    E12 = e * (c1 * a12)
+    E21 = e * (c1 * a21)
+    E22 = e * (c0 + c1 * z[ZC_M22])
     g1 = (E11 - 1.0) * b1 + E12 * b2
     g2 = E21 * b1 + (E22 - 1.0) * b2
     inv = 1.0 / det
