@@ -442,6 +442,12 @@ def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
     fr_mf = dt_m * F_fric
     inv_mf_den = 1.0 / (1.0 + dt_l * c_damp / m_ref)
 
+    # accelerometer: mean specific force over the whole control period (an integrating,
+    # anti-aliased sample, as the sensor's own anti-alias filter gives); the hand torque
+    # steps every period, so the lever's acceleration has a transient inside each period
+    # and a point sample at the period's end reads it biased (issue 6: -7.6 % integrated
+    # velocity at damping setting 0.033)
+    acc_sum = 0.0
     for _ in range(n_loop):
         # --- sensors sampled at the outer-loop rate -------------------------------
         f_true = t_cell_acc * inv_r
@@ -609,6 +615,7 @@ def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
             alpha_l_acc += alpha_l
         t_cell_acc *= inv_ncur
         alpha_l_acc *= inv_ncur
+        acc_sum += r * alpha_l_acc + p[_P.G] * math.cos(p[_P.ELEV] + th_l)
 
     s[_S.T] += n_loop * dt_l
     s[_S.TH_L] = th_l
@@ -642,7 +649,7 @@ def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
     s[_S.MEAS_TH] = math.floor(th_l * p[_P.INV_ENCQ] + 0.5) * p[_P.ENC_Q] if noise_on else th_l
     s[_S.MEAS_TQ] = f_meas * r
     s[_S.MEAS_RATE] = om_est
-    acc = r * alpha_l_acc + p[_P.G] * math.cos(p[_P.ELEV] + th_l)
+    acc = acc_sum / n_loop
     if noise_on:
         acc += p[_P.ACC_BIAS] + p[_P.ACC_NOISE] * noise_a
     s[_S.MEAS_ACC] = acc
@@ -704,6 +711,12 @@ def emulator_period_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f
     F_off = cmd[_C.OFFSET_N]
     anchor = cmd[_C.ANCHOR_M]
 
+    # accelerometer: mean specific force over the whole control period (an integrating,
+    # anti-aliased sample, as the sensor's own anti-alias filter gives); the hand torque
+    # steps every period, so the lever's acceleration has a transient inside each period
+    # and a point sample at the period's end reads it biased (issue 6: -7.6 % integrated
+    # velocity at damping setting 0.033)
+    acc_sum = 0.0
     for _ in range(n_loop):
         # --- sensors sampled at the outer-loop rate -------------------------------
         # load cell: mean of the last interval (the cell's anti-alias filter) + noise
@@ -871,6 +884,7 @@ def emulator_period_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f
             th_e_true = th_e_new
         t_cell_acc /= n_cur
         alpha_l_acc /= n_cur
+        acc_sum += r * alpha_l_acc + p[_P.G] * math.cos(p[_P.ELEV] + th_l)
 
     s[_S.T] += n_loop * dt_l
     s[_S.TH_L] = th_l
@@ -904,7 +918,7 @@ def emulator_period_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f
     s[_S.MEAS_TH] = _quantise(th_l, p[_P.ENC_Q]) if noise_on else th_l
     s[_S.MEAS_TQ] = f_meas * r
     s[_S.MEAS_RATE] = om_est
-    acc = r * alpha_l_acc + p[_P.G] * math.cos(p[_P.ELEV] + th_l)
+    acc = acc_sum / n_loop
     if noise_on:
         acc += p[_P.ACC_BIAS] + p[_P.ACC_NOISE] * noise_a
     s[_S.MEAS_ACC] = acc

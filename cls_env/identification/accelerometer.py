@@ -25,6 +25,23 @@ Choices made here
   little CLS information; between anchors the velocity is the accelerometer's own. A
   high-pass filter was not chosen because it would distort the slow (0.2-1 Hz) manoeuvre
   itself; a single linear detrend would leave the random-walk part of the drift.
+
+Sampling requirement (issue 6)
+------------------------------
+The integration assumes that ``sum(a_k) * Ts`` is the velocity change, i.e. each sample is
+the **mean specific force over its sample interval** (what an accelerometer's own
+anti-alias filter delivers). A point sample is not enough when the acceleration has a
+transient inside each interval: a hand force that steps at every control period (the
+scripted, zero-order-hold hand on the emulator) first accelerates the lever alone until
+the servo takes over, and a sample over the end of the period reads ``a - kappa dF/dt``.
+Integrated, that is a velocity error ``-kappa (F - F_0)``; with ``F ~ c v + m a`` a
+velocity scale error ``kappa c`` (damping overestimated by it, 7-10 % at the highest
+damping on the emulator when it sampled the last outer-loop step only) and an apparent lag
+``kappa m`` (~17 ms with the 100 kg model mass: the clock-offset estimate came out
+-11..-14 ms although the clocks agree). The transient is aliased at the sensor, so no
+filtering here can undo it; see tests/cls_env/test_identification_accelerometer_sampling.py.
+A period-mean sample belongs to the middle of its period: the estimated offset is then
+``-Ts/2`` (-0.5 ms at 1 kHz), not a bias.
 """
 
 from __future__ import annotations
@@ -34,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.integrate import cumulative_trapezoid
-from scipy.signal import butter, medfilt, savgol_filter, sosfiltfilt
+from scipy.signal import butter, correlate, medfilt, savgol_filter, sosfiltfilt
 
 from .least_squares import (
     DEFAULT_V_THRESHOLD_M_PER_S,
@@ -133,8 +150,9 @@ def estimate_time_offset(
     r = ref - ref.mean()
     core = slice(lag_n, t_cls.size - lag_n)
     lags = np.arange(-lag_n, lag_n + 1)
-    # corr(L) = sum_t r(t) a(t + L); the accelerometer shows at t + L what happened at t
-    corr = np.array([r[core] @ a[lag_n + L : t_cls.size - lag_n + L] for L in lags])
+    # corr(L) = sum_t r(t) a(t + L); the accelerometer shows at t + L what happened at t.
+    # By FFT: a loop of BLAS dot products is as fast but thrashes threads on a busy machine.
+    corr = correlate(a, r[core], mode="valid", method="fft")
     i = int(np.argmax(corr))
     frac = 0.0
     if 0 < i < lags.size - 1:

@@ -79,27 +79,25 @@ def test_accelerometer_estimates_within_ten_percent_of_cls_only(ls_results):
     for seed, res in ls_results.items():
         for r in res.rows:
             worst[r.damping_setting] = max(worst.get(r.damping_setting, 0.0), r.c_accel_discrepancy)
-            if r.damping_setting != 0.033:  # see the xfail test below
-                assert r.c_accel_discrepancy <= 0.10, (seed, r.damping_setting, r.c_accel_discrepancy)
+            assert r.c_accel_discrepancy <= 0.10, (seed, r.damping_setting, r.c_accel_discrepancy)
         worst["friction"] = max(worst.get("friction", 0.0), res.friction["friction_accel_discrepancy"])
         assert res.friction["friction_accel_discrepancy"] <= 0.10, (seed, res.friction)
     print("worst accelerometer discrepancies:", {k: round(v, 4) for k, v in worst.items()})
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "setting 0.033 (c = 0.44 N s/mm): the accelerometer damping is 7-10.5 % above the CLS-only one "
-        "over the 10 seeds (worst 10.5 %, seed 8); the integrated velocity is sensitive to the "
-        "accelerometer's position-dependent gravity term (6.7 m/s^2 per m) through the estimated clock "
-        "offset; see the issue-6 report"
-    ),
-)
 def test_accelerometer_within_ten_percent_at_the_highest_damping(ls_results):
+    """Setting 0.033 (c = 0.44 N s/mm), and the estimated clock offset is the true one.
+
+    Issue 6: with the emulator's accelerometer a point sample (the last outer-loop step)
+    this was 7-10.5 % off and the offset -11..-14 ms; the period-mean sample belongs to
+    the middle of the period, so the true offset is -Ts/2 = -0.5 ms.
+    """
     for seed, res in ls_results.items():
         (r,) = [r for r in res.rows if r.damping_setting == 0.033]
         assert r.c_accel_discrepancy <= 0.10, (seed, r.c_accel_discrepancy)
+        for row in res.rows:
+            assert abs(row.accel_time_offset_s) < 0.005, (seed, row.damping_setting, row.accel_time_offset_s)
 
 
 def test_gravity_table_and_force_gearing_calibration_recover_the_truth():
