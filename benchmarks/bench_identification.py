@@ -35,8 +35,7 @@ def standard_data(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     x = np.zeros(n)
     for i in range(2, n):
         x[i] = -th[0] * x[i - 1] - th[1] * x[i - 2] + th[2] * force[i - 2]
-    return (np.round(x / 1e-5) * 1e-5,
-            np.round((force + rng.uniform(-0.05, 0.05, n)) / 0.01) * 0.01)
+    return (np.round(x / 1e-5) * 1e-5, np.round((force + rng.uniform(-0.05, 0.05, n)) / 0.01) * 0.01)
 
 
 def _check(res) -> None:
@@ -48,8 +47,7 @@ def _check(res) -> None:
 
 def test_pui_1000_samples(benchmark):
     x, f = standard_data(1000)
-    res = benchmark.pedantic(set_membership_pui, args=(x, f, TS, E, N), rounds=1,
-                             iterations=1)
+    res = benchmark.pedantic(set_membership_pui, args=(x, f, TS, E, N), rounds=1, iterations=1)
     _check(res)
     if benchmark.enabled:
         assert res.elapsed_s < 10.0
@@ -57,8 +55,13 @@ def test_pui_1000_samples(benchmark):
 
 def test_windowed_pui_5000_samples(benchmark):
     x, f = standard_data(5000, seed=1)
-    res = benchmark.pedantic(set_membership_pui_windowed, args=(x, f, TS, E, N),
-                             kwargs=dict(window=500, overlap=20), rounds=1, iterations=1)
+    res = benchmark.pedantic(
+        set_membership_pui_windowed,
+        args=(x, f, TS, E, N),
+        kwargs=dict(window=500, overlap=20),
+        rounds=1,
+        iterations=1,
+    )
     _check(res)
     if benchmark.enabled:
         assert res.elapsed_s < 30.0

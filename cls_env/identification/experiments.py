@@ -111,12 +111,24 @@ class ExperimentConfig:
         Excitation length, initial rest (discarded) and fade-in/out [s].
     dynamic_band_Hz : tuple of float
         Pass band of the excitation [Hz] (around the natural frequency, 0.21 Hz for
-        fly-by-wire, up to where the mass dominates). Chosen 0.05-1 Hz: higher frequencies
-        inform m better but grow the Euler model's mismatch D, which widens c and k.
+        fly-by-wire, up to where the mass shows). Chosen 0.05-1 Hz. The Euler model's
+        mismatch grows as ``Ts^3`` times the jerk (about the cube of the top frequency)
+        while the c and k signals grow at most linearly with it: on the emulator (seed 0,
+        40 s) 0.05-0.5 Hz narrowed c at setting 0.3 from 1.06 to 0.61 and k at 0.033 from
+        0.28 to 0.16 (m still inside Table 1), but the smaller mismatch bound leaves the
+        encoder bound N as the binding term and some seeds are then reported
+        ``"fragile"`` (s* 0.67-0.71: quantisation plus the servo's tracking error use
+        about 70 % of N = 1.5 x 5 um); see the issue-6 report.
     dynamic_flat_displacement : bool
         Shape the force spectrum by the nominal ``|k - m w^2 + j c w|`` (flat displacement
         spectrum) instead of a flat force spectrum (default False: on the emulator it gave
         wider c and k PUIs).
+    dynamic_fill : float
+        Fraction of the half displacement band that the nominal response's peak fills
+        (chosen 0.8). The nominal model is the model follower's own (reference mass,
+        configured damping, profile gradient), so the margin only has to cover the servo's
+        tracking error (tens of um); a larger fill narrows the c and k PUIs about in
+        proportion, but also grows the servo's tracking error in the position reading.
     dynamic_anchor_mm : float
         Anchor (trim) position of the dynamic data set [mm].
     dynamic_displacement_mm : tuple of float
@@ -154,6 +166,7 @@ class ExperimentConfig:
     dynamic_fade_s: float = 2.0
     dynamic_band_Hz: tuple[float, float] = (0.05, 1.0)
     dynamic_flat_displacement: bool = False
+    dynamic_fill: float = 0.8
     dynamic_anchor_mm: float = -46.0
     dynamic_displacement_mm: tuple[float, float] = (4.0, 88.0)
     calibration_forces_N: tuple[float, ...] = (-10.0, -7.5, -5.0, -2.5, 0.0, 2.5, 5.0, 7.5, 10.0)
@@ -193,6 +206,8 @@ class ExperimentConfig:
         f0, f1 = self.dynamic_band_Hz
         if not 0 < f0 < f1:
             raise ValueError(f"dynamic_band_Hz must be (lo, hi) with 0 < lo < hi, got {self.dynamic_band_Hz}")
+        if not 0.0 < self.dynamic_fill <= 1.0:
+            raise ValueError(f"dynamic_fill must be in (0, 1], got {self.dynamic_fill}")
         if self.dynamic_duration_s <= 2 * self.dynamic_fade_s:
             raise ValueError("dynamic_duration_s must exceed twice dynamic_fade_s")
         if len(self.calibration_forces_N) < 2 or self.calibration_average_s > self.calibration_hold_s:
@@ -615,8 +630,8 @@ def run_dynamic_experiment(
     weight = inverse_plant if config.dynamic_flat_displacement else None
     shape = band_limited_force(n_exc, dt, config.dynamic_band_Hz, rng, config.dynamic_fade_s, weight)
     resp = _response(shape, dt, m_nom, c_nom, k)
-    # 80 % of the half band: margin for the model's own error (servo, mismatch)
-    amp = 0.8 * 0.5 * (hi - lo) / np.abs(resp).max()
+    # dynamic_fill of the half band: margin for the model's own error (servo, mismatch)
+    amp = config.dynamic_fill * 0.5 * (hi - lo) / np.abs(resp).max()
     force = np.concatenate([np.full(n_settle, f0), f0 + amp * shape])
     anchor = config.dynamic_anchor_mm * 1e-3
     trim = float(gearing.hinge_from_position(anchor))

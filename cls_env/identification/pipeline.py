@@ -77,6 +77,13 @@ class NoiseBounds:
         solver's ``"fragile"`` regime, see ``FRAGILE_RATIO``).
     mismatch_safety : float
         ``safety`` argument of :func:`estimate_model_mismatch` (chosen 2).
+    per_sample_mismatch : bool
+        Bound the Euler mismatch sample by sample (``per_sample=True`` of
+        :func:`estimate_model_mismatch`: ``mismatch_safety`` times the local simulated
+        residual plus the force-noise term ``2 theta3 E``) instead of by its worst case
+        over the record. Default False: it narrows c and k well inside Table 1 on the
+        emulator, but the encoder bound N then becomes binding and some records are
+        reported ``"fragile"`` (see the issue-6 report).
     """
 
     force_quantum_N: float = 0.01
@@ -84,6 +91,7 @@ class NoiseBounds:
     encoder_resolution_m: float = 10e-6
     safety: float = 1.5
     mismatch_safety: float = 2.0
+    per_sample_mismatch: bool = False
 
     def __post_init__(self) -> None:
         for k, v in asdict(self).items():
@@ -446,13 +454,17 @@ def _set_membership_row(row, dyn, gearing, dt, bounds, decimate_to_s, m_true, sm
             DAMPING_BASE_NS_PER_MM * 1e3 / row.damping_setting,
             row.k_true_N_per_mm * 1e3,
         )
-    D = estimate_model_mismatch(fd, ts, m_ls, c_ls, k_ls, safety=bounds.mismatch_safety)
+    D = estimate_model_mismatch(
+        fd, ts, m_ls, c_ls, k_ls, safety=bounds.mismatch_safety, per_sample=bounds.per_sample_mismatch,
+        force_bound_N=bounds.force_bound_N,
+    )  # fmt: skip
     res = set_membership_pui(xd, fd, ts, bounds.force_bound_N, bounds.position_bound_m, D, **sm_options)
     row.m_ls_Ns2_per_mm, row.c_eq_ls_Ns_per_mm, row.k_ls_N_per_mm = m_ls / 1e3, c_ls / 1e3, k_ls / 1e3
     row.m_min_Ns2_per_mm, row.m_max_Ns2_per_mm = (float(v) for v in res.mass_pui_N_s2_per_mm)
     row.c_min_Ns_per_mm, row.c_max_Ns_per_mm = (float(v) for v in res.damping_pui_N_s_per_mm)
     row.k_min_N_per_mm, row.k_max_N_per_mm = (float(v) for v in res.stiffness_pui_N_per_mm)
-    row.force_bound_N, row.position_bound_m, row.mismatch_bound_m = res.force_bound_N, res.position_bound_m, D
+    row.force_bound_N, row.position_bound_m = res.force_bound_N, res.position_bound_m
+    row.mismatch_bound_m = float(np.max(D))
     row.noise_scale_min = res.noise_scale_min
     row.n_samples_sm = res.n_samples
     row.sm_elapsed_s = res.elapsed_s
