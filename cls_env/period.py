@@ -33,6 +33,9 @@ __all__ = [
     "host_post",
     "emulator_host_period",
     "fused_agent_step",
+    "host_period_pre",
+    "hand_force",
+    "aircraft_period",
     "reference_update",
 ]
 
@@ -211,6 +214,21 @@ def host_post(
 
 
 @njit(cache=True)
+def host_period_pre(
+    d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ftr, ptr, tb_up, tb_down, hinge_angle, hand, cmd, ecmd
+):  # fmt: skip
+    """A period's host part before the emulator: drive model -> commands -> the emulator's
+    command vector ``ecmd``. Returns the hand torque at the hinge (N m) for the grip force
+    ``hand`` at the FRP (N)."""
+    host_pre(d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ftr, ptr, tb_up, tb_down, hinge_angle, cmd)
+    command_vector(
+        ecmd, cmd[_CMD.FRICTION], cmd[_CMD.NUM], cmd[_CMD.DEN], cmd[_CMD.SCALE], cmd[_CMD.OFFSET_NM],
+        cmd[_CMD.TRIM_RAD], cmd[_CMD.BP] > 0.0, hc[_HC.R_FRP], hc[_HC.F_PER_UNIT], hc[_HC.DAMP_BASE],
+    )  # fmt: skip
+    return lut(hand, g_force, g_torque) if hand != 0.0 else 0.0
+
+
+@njit(cache=True)
 def emulator_host_period(
     es, ep, eg_theta, eg_torque, ecmd, noise_f_k, noise_a_k,
     d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,
@@ -219,19 +237,36 @@ def emulator_host_period(
     """One host control period on the emulator: drive model -> commands -> emulator ->
     gearing and reference force. ``hand`` is the grip force at the FRP (N); ``sig`` gets the
     period's signal vector (without the aircraft slots). Every emulator loop calls this."""
-    host_pre(
-        d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ftr, ptr, tb_up, tb_down, es[ES.MEAS_TH], cmd
-    )
-    command_vector(
-        ecmd, cmd[_CMD.FRICTION], cmd[_CMD.NUM], cmd[_CMD.DEN], cmd[_CMD.SCALE], cmd[_CMD.OFFSET_NM],
-        cmd[_CMD.TRIM_RAD], cmd[_CMD.BP] > 0.0, hc[_HC.R_FRP], hc[_HC.F_PER_UNIT], hc[_HC.DAMP_BASE],
+    hand_Nm = host_period_pre(
+        d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ftr, ptr, tb_up, tb_down, es[ES.MEAS_TH], hand, cmd,
+        ecmd,
     )  # fmt: skip
-    hand_Nm = lut(hand, g_force, g_torque) if hand != 0.0 else 0.0
     emulator_period(es, ep, eg_theta, eg_torque, ecmd, hand_Nm, noise_f_k, noise_a_k)
     host_post(
         d, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,
         es[ES.MEAS_TH], es[ES.MEAS_TQ], es[ES.MEAS_RATE], 0.0, True, hand, sig,
     )  # fmt: skip
+
+
+@njit(cache=True)
+def hand_force(hand_mode, u_hand, arm_m, arm_c, arm_k, fmax, sig):
+    """The period's grip force (N): ``u_hand`` itself (``hand_mode`` 0), or the arm
+    impedance pulling towards the hand position ``u_hand`` (1), from the last signals."""
+    if hand_mode == 1:
+        fh = arm_k * (u_hand - sig[_SIG.position_frp_m]) - arm_c * sig[_SIG.velocity_frp_mps]
+        fh -= arm_m * sig[_SIG.acceleration_frp_mps2]
+        return min(max(fh, -fmax), fmax)
+    return u_hand
+
+
+@njit(cache=True)
+def aircraft_period(hs, hbuf, hp, gust_k, dt, sig, rec_k):
+    """The heave model's period on the signals ``sig``; records ``sig`` into ``rec_k``."""
+    heave_step(hs, hbuf, hp, sig[_SIG.collective_to_aircraft], gust_k, dt)
+    sig[_SIG.aircraft_height_m] = hs[S_H]
+    sig[_SIG.aircraft_climb_rate_mps] = hs[S_W]
+    for j in range(sig.shape[0]):
+        rec_k[j] = sig[j]
 
 
 @njit(cache=True)
@@ -254,19 +289,10 @@ def fused_agent_step(
     """
     n = rec.shape[0]
     for k in range(n):
-        if hand_mode == 1:
-            fh = arm_k * (u_hand - sig[_SIG.position_frp_m]) - arm_c * sig[_SIG.velocity_frp_mps]
-            fh -= arm_m * sig[_SIG.acceleration_frp_mps2]
-            hand = min(max(fh, -fmax), fmax)
-        else:
-            hand = u_hand
+        hand = hand_force(hand_mode, u_hand, arm_m, arm_c, arm_k, fmax, sig)
         emulator_host_period(
             es, ep, eg_theta, eg_torque, ecmd, noise_f[k], noise_a[k],
             d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,
             ftr, ptr, tb_up, tb_down, hand, cmd, sig,
         )  # fmt: skip
-        heave_step(hs, hbuf, hp, sig[_SIG.collective_to_aircraft], gust[k], dt)
-        sig[_SIG.aircraft_height_m] = hs[S_H]
-        sig[_SIG.aircraft_climb_rate_mps] = hs[S_W]
-        for j in range(sig.shape[0]):
-            rec[k, j] = sig[j]
+        aircraft_period(hs, hbuf, hp, gust[k], dt, sig, rec[k])

@@ -2,8 +2,14 @@
 
 :class:`CLSCollectiveVectorEnv` is a gymnasium ``VectorEnv`` of ``num_envs`` copies of
 ``CLSCollective-v0`` (same options, own seeds). Every env's state lives in one row of
-stacked arrays, and :func:`fused_batch_step` runs :func:`cls_env.period.fused_agent_step` —
-the very function a single env runs — on each row, in parallel threads (``numba.prange``).
+stacked arrays, and :func:`fused_batch_step` runs what :func:`cls_env.period.fused_agent_step`
+— the single env's step — runs, for blocks of up to ``hardware.emulator.LANES`` rows side by
+side, the blocks in parallel threads (``numba.prange``): each period, every row's host part
+(the single env's functions), then the emulator for the whole block in one call of the lane
+kernel :func:`hardware.emulator.emulator_period_lanes` (the single env's physics, the same
+compiled pieces, scheduled across the lanes so that they run in SIMD registers; it agrees
+with the single env's :func:`hardware.emulator.emulator_period` to rounding, tested in
+``tests/hardware/test_lanes.py``).
 Resets use the single env's own logic (one ``CLSCollectiveEnv`` per row, whose state is
 copied into the row), so a batch env starts exactly where a single env would.
 
@@ -30,13 +36,64 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numba import njit, prange
 
+from hardware.emulator import LANES, emulator_period_lanes
+from hardware.emulator import S as ES
+
 from .env import CLSCollectiveEnv, build_observation
-from .period import SIG, fused_agent_step
+from .period import SIG, aircraft_period, hand_force, host_period_pre, host_post
 
 __all__ = ["CLSCollectiveVectorEnv", "fused_batch_step", "NOISE_STEPS"]
 
 #: agent steps of sensor noise and gust drawn per row at a time
 NOISE_STEPS = 64
+
+
+@njit(cache=True)
+def _group_step(
+    rows, es, ep, eg_theta, eg_torque, ecmd, noise_f, noise_a,
+    d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,
+    hs, hbuf, hp, gust,
+    ftr, ptr, tb_up, tb_down, hand_mode, u_hand, arm_m, arm_c, arm_k, fmax,
+    cmd, sig, rec, offset,
+):  # fmt: skip
+    """:func:`cls_env.period.fused_agent_step` for the rows ``rows`` (at most ``LANES``)
+    side by side: per period, each row's host part (the same functions), then one call of
+    the lane kernel :func:`hardware.emulator.emulator_period_lanes` for all of them."""
+    m = rows.shape[0]
+    n = rec.shape[1]
+    sb = np.empty((m, es.shape[1]))
+    cb = np.empty((m, ecmd.shape[1]))
+    hb = np.empty(m)
+    hand = np.empty(m)
+    nfb = np.empty((m, noise_f.shape[2]))
+    nab = np.empty(m)
+    for q in range(m):
+        sb[q, :] = es[rows[q]]
+        cb[q, :] = ecmd[rows[q]]
+    for k in range(n):
+        for q in range(m):
+            i = rows[q]
+            o = offset[i] + k
+            h = hand_force(hand_mode, u_hand[i], arm_m, arm_c, arm_k, fmax, sig[i])
+            hand[q] = h
+            hb[q] = host_period_pre(
+                d[i], dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ftr[i], ptr[i], tb_up[i], tb_down[i],
+                sb[q, ES.MEAS_TH], h, cmd[i], cb[q],
+            )  # fmt: skip
+            nfb[q, :] = noise_f[i, o]
+            nab[q] = noise_a[i, o]
+        emulator_period_lanes(sb, ep, eg_theta, eg_torque, cb, hb, nfb, nab)
+        for q in range(m):
+            i = rows[q]
+            sq = sb[q]
+            host_post(
+                d[i], hc, g_hinge, g_frp, g_torque, g_force, ry[i], raux[i], rp, dt,
+                sq[ES.MEAS_TH], sq[ES.MEAS_TQ], sq[ES.MEAS_RATE], 0.0, True, hand[q], sig[i],
+            )  # fmt: skip
+            aircraft_period(hs[i], hbuf[i], hp, gust[i, offset[i] + k], dt, sig[i], rec[i, k])
+    for q in range(m):
+        es[rows[q]] = sb[q]
+        ecmd[rows[q]] = cb[q]
 
 
 @njit(cache=True, parallel=True)
@@ -47,21 +104,29 @@ def fused_batch_step(
     ftr, ptr, tb_up, tb_down, hand_mode, u_hand, arm_m, arm_c, arm_k, fmax,
     cmd, sig, rec, active, offset,
 ):  # fmt: skip
-    """:func:`fused_agent_step` for every row ``i`` with ``active[i]``, in parallel.
+    """:func:`cls_env.period.fused_agent_step` for every row ``i`` with ``active[i]``: the
+    active rows of each block of ``LANES`` rows side by side (:func:`_group_step`), the
+    blocks in parallel threads.
 
     ``noise_f``, ``noise_a``, ``gust`` hold blocks of periods per row; row ``i`` uses the
     ``rec.shape[1]`` periods from ``offset[i]``."""
-    n = rec.shape[1]
-    for i in prange(es.shape[0]):
-        if not active[i]:
+    N = es.shape[0]
+    n_groups = (N + LANES - 1) // LANES
+    for g in prange(n_groups):
+        rows = np.empty(LANES, np.int64)
+        m = 0
+        for i in range(g * LANES, min(N, (g + 1) * LANES)):
+            if active[i]:
+                rows[m] = i
+                m += 1
+        if m == 0:
             continue
-        o = offset[i]
-        fused_agent_step(
-            es[i], ep, eg_theta, eg_torque, ecmd[i], noise_f[i, o : o + n], noise_a[i, o : o + n],
-            d[i], dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry[i], raux[i], rp, dt,
-            hs[i], hbuf[i], hp, gust[i, o : o + n],
-            ftr[i], ptr[i], tb_up[i], tb_down[i], hand_mode, u_hand[i], arm_m, arm_c, arm_k, fmax,
-            cmd[i], sig[i], rec[i],
+        _group_step(
+            rows[:m], es, ep, eg_theta, eg_torque, ecmd, noise_f, noise_a,
+            d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,
+            hs, hbuf, hp, gust,
+            ftr, ptr, tb_up, tb_down, hand_mode, u_hand, arm_m, arm_c, arm_k, fmax,
+            cmd, sig, rec, offset,
         )  # fmt: skip
 
 

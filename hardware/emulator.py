@@ -40,12 +40,34 @@ from .lever import backlash_step, rigid_step
 from .lookup import lut
 from .model_follower import model_follower_step
 from .params import EmulatorConfig
-from .pmsm import ZC_SIZE, electromagnetic_torque, zoh_constants, zoh_dq_step_e, zoh_dq_step_fast
+from .pmsm import (
+    ZC_A11,
+    ZC_A11A22,
+    ZC_A22,
+    ZC_E,
+    ZC_H,
+    ZC_H2,
+    ZC_INV_LD,
+    ZC_INV_LQ,
+    ZC_M11,
+    ZC_M22,
+    ZC_PSI,
+    ZC_RD,
+    ZC_RQ,
+    ZC_S,
+    ZC_S2,
+    ZC_SIZE,
+    electromagnetic_torque,
+    zoh_constants,
+    zoh_dq_step_e,
+    zoh_dq_step_fast,
+)
 
 __all__ = [
     "EmulatorBackend",
     "pack_params",
     "emulator_period",
+    "emulator_period_lanes",
     "emulator_period_reference",
     "emulator_run",
     "emulator_run_reference",
@@ -318,6 +340,427 @@ def _quantise(x, q):
     return math.floor(x / q + 0.5) * q
 
 
+@njit(cache=True, error_model="numpy")
+def _consts_zoh(p):
+    """The ZOH constants (``pmsm.zoh_constants``, in their order) as a tuple: what
+    :func:`hardware.pmsm.zoh_dq_step_fast` and :func:`_zoh_series` read."""
+    return (
+        p[_P.ZC + ZC_A11],
+        p[_P.ZC + ZC_A22],
+        p[_P.ZC + ZC_S],
+        p[_P.ZC + ZC_M11],
+        p[_P.ZC + ZC_M22],
+        p[_P.ZC + ZC_A11A22],
+        p[_P.ZC + ZC_S2],
+        p[_P.ZC + ZC_RQ],
+        p[_P.ZC + ZC_RD],
+        p[_P.ZC + ZC_INV_LD],
+        p[_P.ZC + ZC_INV_LQ],
+        p[_P.ZC + ZC_PSI],
+        p[_P.ZC + ZC_H],
+        p[_P.ZC + ZC_H2],
+        p[_P.ZC + ZC_E],
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _consts_sense(p):
+    """The parameters :func:`_sense_follow` reads, as a tuple (unpacked statically: no loads from
+    ``p`` inside the lane loops, where ``p`` might alias the working rows)."""
+    return (
+        p[_P.INV_R],
+        p[_P.F_NOISE],
+        p[_P.INV_FQ],
+        p[_P.F_QUANT],
+        p[_P.GEAR],
+        p[_P.INV_MENC],
+        p[_P.MENC_Q],
+        p[_P.INV_NDTL],
+        p[_P.VEL_ALPHA],
+        p[_P.INV_N],
+        p[_P.PRELOAD],
+        p[_P.DETENT],
+        p[_P.HALF_TRAVEL],
+        p[_P.GRADIENT],
+        p[_P.INV_DETENT],
+        p[_P.K_MF_STOP],
+        p[_P.C_MF_STOP],
+        p[_P.DT_M],
+        p[_P.DT_L],
+        p[_P.INV_DT_L],
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _consts_inner(p):
+    """The parameters :func:`_inner_loop` reads, as a tuple (unpacked statically: no loads from
+    ``p`` inside the lane loops, where ``p`` might alias the working rows)."""
+    return (
+        p[_P.INV_R],
+        p[_P.J_DRIVE],
+        p[_P.R_FRP],
+        p[_P.INV_N],
+        p[_P.KPOS],
+        p[_P.KV],
+        p[_P.TMAX],
+        p[_P.DT_KI_V],
+        p[_P.INV_KV],
+        p[_P.IMAX],
+        p[_P.INV_KT],
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _consts_substep(p):
+    """The parameters :func:`_substep` reads, as a tuple (unpacked statically: no loads from
+    ``p`` inside the lane loops, where ``p`` might alias the working rows)."""
+    return (
+        p[_P.GEAR],
+        p[_P.POLES],
+        p[_P.LD],
+        p[_P.LQ],
+        p[_P.PSI],
+        p[_P.INV_MENC],
+        p[_P.MENC_Q],
+        p[_P.PN],
+        p[_P.KP_D],
+        p[_P.KP_Q],
+        p[_P.UMAX2],
+        p[_P.UMAX],
+        p[_P.TK_D],
+        p[_P.TK_Q],
+        p[_P.INV_KP_D],
+        p[_P.INV_KP_Q],
+        p[_P.THETA_STOP],
+        p[_P.K_STOP],
+        p[_P.C_STOP],
+        p[_P.J_DRIVE],
+        p[_P.J_LEVER],
+        p[_P.C_HW],
+        p[_P.C_LEV],
+        p[_P.T_HW],
+        p[_P.T_LEV],
+        p[_P.K_GEAR],
+        p[_P.C_GEAR],
+        p[_P.HALF_BACKLASH],
+        p[_P.DT_C],
+        p[_P.DTJ],
+        p[_P.FRJ],
+        p[_P.INV_FDEN],
+        p[_P.INV_DT_C],
+        _consts_zoh(p),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _consts_accel(p):
+    """The parameters :func:`_accel` reads, as a tuple (unpacked statically: no loads from
+    ``p`` inside the lane loops, where ``p`` might alias the working rows)."""
+    return (
+        p[_P.R_FRP],
+        p[_P.G],
+        p[_P.ELEV],
+    )
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
+def _zoh_series(i_d, i_q, u_d, u_q, w_e, zc):
+    """:func:`hardware.pmsm.zoh_dq_step_fast` on its series branch (``|y| < 0.09``), the
+    same expressions, with the constants from the parameter tuple ``k``: branch-free, so
+    the lane loops vectorise."""
+    z_a11, z_a22, z_s, z_m11, z_m22, z_a11a22, z_s2, z_rq, z_rd, z_inv_ld, z_inv_lq, z_psi, z_h, z_h2, z_e = (
+        zc
+    )
+    a11 = z_a11
+    a22 = z_a22
+    a12 = w_e * z_rq
+    a21 = -w_e * z_rd
+    b1 = u_d * z_inv_ld
+    b2 = (u_q - w_e * z_psi) * z_inv_lq
+    det = z_a11a22 - a12 * a21
+    disc = z_s2 - det
+    h = z_h
+    y = disc * z_h2
+    c0 = 1.0 + y * (1.0 / 2.0) * (
+        1.0
+        + y
+        * (1.0 / 12.0)
+        * (
+            1.0
+            + y
+            * (1.0 / 30.0)
+            * (1.0 + y * (1.0 / 56.0) * (1.0 + y * (1.0 / 90.0) * (1.0 + y * (1.0 / 132.0))))
+        )
+    )
+    c1 = h * (
+        1.0
+        + y
+        * (1.0 / 6.0)
+        * (
+            1.0
+            + y
+            * (1.0 / 20.0)
+            * (
+                1.0
+                + y
+                * (1.0 / 42.0)
+                * (1.0 + y * (1.0 / 72.0) * (1.0 + y * (1.0 / 110.0) * (1.0 + y * (1.0 / 156.0))))
+            )
+        )
+    )
+    e = z_e
+    E11 = e * (c0 + c1 * z_m11)
+    E12 = e * (c1 * a12)
+    E21 = e * (c1 * a21)
+    E22 = e * (c0 + c1 * z_m22)
+    g1 = (E11 - 1.0) * b1 + E12 * b2
+    g2 = E21 * b1 + (E22 - 1.0) * b2
+    inv = 1.0 / det
+    f1 = inv * (a22 * g1 - a12 * g2)
+    f2 = inv * (-a21 * g1 + a11 * g2)
+    return E11 * i_d + E12 * i_q + f1, E21 * i_d + E22 * i_q + f2
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
+def _zoh_series_ok(om_d, pN, zc):
+    """Whether the ZOH step at drive speed ``om_d`` is on its series branch (``|y| < 0.09``)."""
+    z_a11, z_a22, z_s, z_m11, z_m22, z_a11a22, z_s2, z_rq, z_rd, z_inv_ld, z_inv_lq, z_psi, z_h, z_h2, z_e = (
+        zc
+    )
+    we = pN * om_d
+    a12 = we * z_rq
+    a21 = -we * z_rd
+    y = (z_s2 - (z_a11a22 - a12 * a21)) * z_h2
+    return abs(y) < 0.09
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
+def _sense_follow(
+    kc, noise_on, nf, t_cell, th_d, thm_prev, om_est, x_ref, v_ref, anchor, F_off, k_spring, fr_mf, inv_mf_den
+):
+    """Sensors sampled at the outer-loop rate and the model follower's step
+    (model_follower.model_follower_step), branch-free.
+
+    Returns ``(f_meas, thm_meas, om_est, th_meas, x_ref, v_ref, a_ref, sx)``; ``sx`` is the
+    reference position over the FRP radius, clipped to +-0.99 (``asin(sx)`` is the
+    reference angle)."""
+    (
+        q_inv_r,
+        q_f_noise,
+        q_inv_fq,
+        q_f_quant,
+        q_gear,
+        q_inv_menc,
+        q_menc_q,
+        q_inv_ndtl,
+        q_vel_alpha,
+        q_inv_n,
+        q_preload,
+        q_detent,
+        q_half_travel,
+        q_gradient,
+        q_inv_detent,
+        q_k_mf_stop,
+        q_c_mf_stop,
+        q_dt_m,
+        q_dt_l,
+        q_inv_dt_l,
+    ) = kc
+    inv_r = q_inv_r
+    f_true = t_cell * inv_r
+    f_noisy = f_true + q_f_noise * nf
+    f_meas = np.floor(f_noisy * q_inv_fq + 0.5) * q_f_quant if noise_on else f_true
+    # np.floor (a float) rather than math.floor (an int): no float -> int -> float round
+    # trip in the dependency chain, and it vectorises
+    thm_meas = np.floor(q_gear * th_d * q_inv_menc + 0.5) * q_menc_q
+    om_raw = (thm_meas - thm_prev) * q_inv_ndtl
+    om_est = om_est + q_vel_alpha * (om_raw - om_est)
+    th_meas = thm_meas * q_inv_n
+    preload = q_preload
+    detent = q_detent
+    half = q_half_travel
+    dsp = x_ref - anchor
+    ad = abs(dsp)
+    f_out = preload + q_gradient * (ad - detent)
+    f_sp = preload * dsp * q_inv_detent if ad <= detent else (-f_out if dsp <= 0.0 else f_out)
+    F_other = f_meas + F_off - k_spring * f_sp
+    f_hi = q_k_mf_stop * (x_ref - half) + q_c_mf_stop * v_ref
+    f_lo = q_k_mf_stop * (x_ref + half) + q_c_mf_stop * v_ref
+    hi = x_ref > half and f_hi > 0.0
+    lo = x_ref < -half and f_lo < 0.0
+    F_other = F_other - f_hi if hi else (F_other - f_lo if lo else F_other)
+    a0 = v_ref + q_dt_m * F_other
+    v1 = 0.0 if abs(a0) <= fr_mf else (a0 - math.copysign(fr_mf, a0)) * inv_mf_den
+    x1 = x_ref + q_dt_l * v1
+    a_ref = (v1 - v_ref) * q_inv_dt_l
+    sx = min(max(x1 * inv_r, -0.99), 0.99)
+    return f_meas, thm_meas, om_est, th_meas, x1, v1, a_ref, sx
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
+def _inner_loop(kc, sx, th_ref, v_ref, a_ref, f_meas, th_meas, om_est, int_v):
+    """The drive torque reference and the inner loop (P position, PI velocity, realised-
+    torque anti-windup), branch-free. Returns ``(t_ref, t_cmd, sat_t, int_v, iq_ref)``
+    (``t_ref``, ``sat_t``: this step's contributions)."""
+    q_inv_r, q_j_drive, q_r_frp, q_inv_n, q_kpos, q_kv, q_tmax, q_dt_ki_v, q_inv_kv, q_imax, q_inv_kt = kc
+    inv_rc = q_inv_r / math.sqrt(1.0 - sx * sx)  # 1 / (r cos(th_ref))
+    om_ref = v_ref * inv_rc
+    al_ref = a_ref * inv_rc
+    # the drive torque that makes the lever follow the model (Figure 4's reference)
+    t_ref = (q_j_drive * al_ref - q_r_frp * f_meas) * q_inv_n
+    v_cmd = om_ref + q_kpos * (th_ref - th_meas)
+    e_v = v_cmd - om_est
+    t_u = q_kv * e_v + int_v
+    t_max = q_tmax
+    lim = t_u > t_max or t_u < -t_max
+    t_cmd = t_max if t_u > t_max else (-t_max if t_u < -t_max else t_u)
+    dt_ki_v = q_dt_ki_v
+    int_v = int_v + dt_ki_v * (e_v + (t_cmd - t_u) * q_inv_kv) if lim else int_v + dt_ki_v * e_v
+    imax = q_imax
+    iq_ref = min(max(t_cmd * q_inv_kt, -imax), imax)
+    return t_ref, t_cmd, 1.0 if lim else 0.0, int_v, iq_ref
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
+def _substep(
+    kc, general, backlash, decouple, th_l, om_l, th_d, om_d, i_d, i_q, int_d, int_q, iq_ref, hand, t_grav
+):
+    """One current-loop step: FOC, PMSM, mechanics. Branch-free unless ``general`` (the ZOH
+    step beyond its series too: :func:`hardware.pmsm.zoh_dq_step_fast`) or ``backlash`` (the
+    gear with backlash, :func:`hardware.lever.backlash_step`); with both false (as constants)
+    the lane loops vectorise.
+
+    Returns ``(th_l, om_l, th_d, om_d, i_d, i_q, int_d, int_q, u_d, u_q, te, sat_v,
+    t_cell, alpha_l)`` (``sat_v`` 1 if the voltage was limited)."""
+    (
+        q_gear,
+        q_poles,
+        q_ld,
+        q_lq,
+        q_psi,
+        q_inv_menc,
+        q_menc_q,
+        q_pn,
+        q_kp_d,
+        q_kp_q,
+        q_umax2,
+        q_umax,
+        q_tk_d,
+        q_tk_q,
+        q_inv_kp_d,
+        q_inv_kp_q,
+        q_theta_stop,
+        q_k_stop,
+        q_c_stop,
+        q_j_drive,
+        q_j_lever,
+        q_c_hw,
+        q_c_lev,
+        q_t_hw,
+        q_t_lev,
+        q_k_gear,
+        q_c_gear,
+        q_half_backlash,
+        q_dt_c,
+        q_dtj,
+        q_frj,
+        q_inv_fden,
+        q_inv_dt_c,
+        zc,
+    ) = kc
+    N = q_gear
+    poles = q_poles
+    L_d = q_ld
+    L_q = q_lq
+    psi = q_psi
+    dL = L_d - L_q
+    # --- FOC: the measured angle's error rotates the measured currents ------
+    thm_q = np.floor(N * th_d * q_inv_menc + 0.5) * q_menc_q
+    delta = poles * (thm_q - N * th_d)
+    d2 = delta * delta
+    cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0))
+    sd = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
+    w_e = q_pn * om_d
+    id_m = cd * i_d + sd * i_q
+    iq_m = cd * i_q - sd * i_d
+    # --- d/q PI with decoupling, circle limit, realised-voltage anti-windup --
+    e_d = -id_m
+    e_q = iq_ref - iq_m
+    ud_ref = q_kp_d * e_d + int_d
+    uq_ref = q_kp_q * e_q + int_q
+    ud_ref = ud_ref - w_e * L_q * iq_m if decouple else ud_ref
+    uq_ref = uq_ref + w_e * (L_d * id_m + psi) if decouple else uq_ref
+    m2 = ud_ref * ud_ref + uq_ref * uq_ref
+    sat = m2 > q_umax2
+    lim = q_umax / math.sqrt(m2) if sat else 1.0
+    u_d = ud_ref * lim if sat else ud_ref
+    u_q = uq_ref * lim if sat else uq_ref
+    tk_d = q_tk_d
+    tk_q = q_tk_q
+    int_d = int_d + tk_d * (e_d + (u_d - ud_ref) * q_inv_kp_d) if sat else int_d + tk_d * e_d
+    int_q = int_q + tk_q * (e_q + (u_q - uq_ref) * q_inv_kp_q) if sat else int_q + tk_q * e_q
+    # inverter: controller-frame voltage -> true rotor frame
+    ud_p = cd * u_d - sd * u_q
+    uq_p = sd * u_d + cd * u_q
+    # --- PMSM: exact ZOH step ---------------------------------------------
+    te0 = (psi + dL * i_d) * i_q
+    if general:
+        i_d, i_q = zoh_dq_step_fast(i_d, i_q, ud_p, uq_p, w_e, zc)
+    else:
+        i_d, i_q = _zoh_series(i_d, i_q, ud_p, uq_p, w_e, zc)
+    te = 1.5 * poles * 0.5 * (te0 + (psi + dL * i_d) * i_q)
+    # --- mechanics -----------------------------------------------------------
+    th_stop = q_theta_stop
+    k_stop = q_k_stop
+    c_stop = q_c_stop
+    if backlash:
+        th_l, om_l, th_d, om_d, alpha_l, t_cell = backlash_step(
+            th_l, om_l, th_d, om_d, N * te, hand, t_grav, q_j_drive, q_j_lever,
+            q_c_hw - q_c_lev, q_t_hw - q_t_lev, q_c_lev, q_t_lev,
+            q_k_gear, q_c_gear, q_half_backlash, th_stop, k_stop, c_stop, q_dt_c,
+        )  # fmt: skip
+    else:
+        # rigid gear (lever.rigid_step): stops, implicit viscous + Coulomb friction
+        t_ext = hand + t_grav
+        t_o = N * te + t_ext
+        ts_hi = -(k_stop * (th_l - th_stop) + c_stop * om_l)
+        ts_lo = -(k_stop * (th_l + th_stop) + c_stop * om_l)
+        hi = th_l > th_stop and ts_hi < 0.0
+        lo = th_l < -th_stop and ts_lo > 0.0
+        t_o = t_o + ts_hi if hi else (t_o + ts_lo if lo else t_o)
+        a0 = om_l + q_dtj * t_o
+        frJ = q_frj
+        om1 = 0.0 if abs(a0) <= frJ else (a0 - math.copysign(frJ, a0)) * q_inv_fden
+        alpha_l = (om1 - om_l) * q_inv_dt_c
+        th_l = th_l + q_dt_c * om1
+        om_l = om1
+        t_cell = t_ext - q_j_lever * alpha_l
+        th_d = th_l
+        om_d = om_l
+    return th_l, om_l, th_d, om_d, i_d, i_q, int_d, int_q, u_d, u_q, te, 1.0 if sat else 0.0, t_cell, alpha_l
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
+def _accel(kc, alpha_l, th_l):
+    """The accelerometer's specific force at the FRP for the lever's angular acceleration
+    and angle."""
+    q_r_frp, q_g, q_elev = kc
+    return q_r_frp * alpha_l + q_g * math.cos(q_elev + th_l)
+
+
+@njit(cache=True, error_model="numpy")
+def _report(s, p, noise_on, f_meas, om_est, acc_sum, noise_a):
+    """The period's reported measurements (hinge encoder, load cell, rate, accelerometer)."""
+    th_l = s[_S.TH_L]
+    s[_S.MEAS_TH] = math.floor(th_l * p[_P.INV_ENCQ] + 0.5) * p[_P.ENC_Q] if noise_on else th_l
+    s[_S.MEAS_TQ] = f_meas * p[_P.R_FRP]
+    s[_S.MEAS_RATE] = om_est
+    acc = acc_sum / int(p[_P.N_LOOP])
+    if noise_on:
+        acc += p[_P.ACC_BIAS] + p[_P.ACC_NOISE] * noise_a
+    s[_S.MEAS_ACC] = acc
+
+
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
 def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a):
     """Advance the emulated CLS by one control period, in place (the fast kernel).
@@ -338,75 +781,27 @@ def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
     * the ZOH step uses precomputed speed-independent constants and series for its
       cos/sin (:func:`hardware.pmsm.zoh_dq_step_fast`); ``cos(asin(x))`` is
       ``sqrt(1 - x^2)``;
-    * divisions by constants are multiplications by precomputed reciprocals; the PI
-      anti-windup terms that are exactly zero when the voltage (torque) is not limited
-      are skipped.
+    * divisions by constants are multiplications by precomputed reciprocals; branches
+      are selects.
 
     Each of these changes the result by rounding only; the trajectories agree with the
     reference kernel to the tolerances tested in ``tests/hardware/test_fast_path.py``.
+
+    The physics is in the pieces :func:`_sense_follow`, :func:`_inner_loop`,
+    :func:`_substep` (and the gravity table, ``asin``), which :func:`emulator_period_lanes`
+    runs for many emulators side by side: this function is their schedule for one
+    emulator (every value in registers), that one for a batch (lanes in SIMD registers).
     """
-    r = p[_P.R_FRP]
-    inv_r = p[_P.INV_R]
-    N = p[_P.GEAR]
-    inv_N = p[_P.INV_N]
-    pN = p[_P.PN]
-    dt_l = p[_P.DT_L]
-    dt_c = p[_P.DT_C]
+    ks = _consts_sense(p)
+    ki = _consts_inner(p)
+    kc = _consts_substep(p)
+    ka = _consts_accel(p)
     n_loop = int(p[_P.N_LOOP])
     n_cur = int(p[_P.N_CUR])
     inv_ncur = 1.0 / n_cur
-    poles = p[_P.POLES]
     backlash = p[_P.HALF_BACKLASH] > 0.0
     noise_on = p[_P.NOISE_ON] > 0.0
     decouple = p[_P.DECOUPLE] > 0.0
-    menc_q = p[_P.MENC_Q]
-    inv_menc = p[_P.INV_MENC]
-    f_quant = p[_P.F_QUANT]
-    inv_fq = p[_P.INV_FQ]
-    f_noise = p[_P.F_NOISE]
-    vel_alpha = p[_P.VEL_ALPHA]
-    inv_ndtl = p[_P.INV_NDTL]
-    kpos = p[_P.KPOS]
-    kv = p[_P.KV]
-    inv_kv = p[_P.INV_KV]
-    dt_ki_v = p[_P.DT_KI_V]
-    t_max = p[_P.TMAX]
-    inv_kt = p[_P.INV_KT]
-    imax = p[_P.IMAX]
-    j_drive = p[_P.J_DRIVE]
-    j_lever = p[_P.J_LEVER]
-    kp_d = p[_P.KP_D]
-    kp_q = p[_P.KP_Q]
-    tk_d = p[_P.TK_D]
-    tk_q = p[_P.TK_Q]
-    inv_kp_d = p[_P.INV_KP_D]
-    inv_kp_q = p[_P.INV_KP_Q]
-    u_max = p[_P.UMAX]
-    umax2 = p[_P.UMAX2]
-    L_d = p[_P.LD]
-    L_q = p[_P.LQ]
-    psi = p[_P.PSI]
-    kte = 1.5 * poles
-    dL = L_d - L_q
-    dtJ = p[_P.DTJ]
-    frJ = p[_P.FRJ]
-    inv_fden = p[_P.INV_FDEN]
-    inv_dt_c = p[_P.INV_DT_C]
-    th_stop = p[_P.THETA_STOP]
-    k_stop = p[_P.K_STOP]
-    c_stop = p[_P.C_STOP]
-    z = p[_P.ZC : _P.ZC + ZC_SIZE]
-    # model follower: constants of this period (the commands are held over it)
-    m_ref = p[_P.M_REF]
-    dt_m = p[_P.DT_M]
-    inv_dt_l = p[_P.INV_DT_L]
-    preload = p[_P.PRELOAD]
-    gradient = p[_P.GRADIENT]
-    detent = p[_P.DETENT]
-    inv_detent = p[_P.INV_DETENT]
-    half_travel = p[_P.HALF_TRAVEL]
-    k_mf = p[_P.K_MF_STOP]
-    c_mf = p[_P.C_MF_STOP]
 
     th_l = s[_S.TH_L]
     om_l = s[_S.OM_L]
@@ -429,18 +824,15 @@ def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
     te = s[_S.TE]
     t_cmd = s[_S.TCMD]
     iq_ref = s[_S.IQREF]
+    f_meas = s[_S.F_MEAS]
     t_ref = 0.0
     sat_v = 0.0
     sat_t = 0.0
-    f_meas = s[_S.F_MEAS]
-
-    F_fric = cmd[_C.FRIC_N]
-    c_damp = cmd[_C.DAMP]
+    fr_mf = p[_P.DT_M] * cmd[_C.FRIC_N]
+    inv_mf_den = 1.0 / (1.0 + p[_P.DT_L] * cmd[_C.DAMP] / p[_P.M_REF])
     k_spring = cmd[_C.SPRING_GAIN]
     F_off = cmd[_C.OFFSET_N]
     anchor = cmd[_C.ANCHOR_M]
-    fr_mf = dt_m * F_fric
-    inv_mf_den = 1.0 / (1.0 + dt_l * c_damp / m_ref)
 
     # accelerometer: mean specific force over the whole control period (an integrating,
     # anti-aliased sample, as the sensor's own anti-alias filter gives); the hand torque
@@ -448,176 +840,34 @@ def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
     # and a point sample at the period's end reads it biased (issue 6: -7.6 % integrated
     # velocity at damping setting 0.033)
     acc_sum = 0.0
-    for _ in range(n_loop):
-        # --- sensors sampled at the outer-loop rate -------------------------------
-        f_true = t_cell_acc * inv_r
-        if noise_on:
-            f_true += f_noise * noise_f[_]
-            f_meas = math.floor(f_true * inv_fq + 0.5) * f_quant
-        else:
-            f_meas = f_true
-        thm_meas = math.floor(N * th_d * inv_menc + 0.5) * menc_q
-        om_raw = (thm_meas - thm_prev) * inv_ndtl
-        thm_prev = thm_meas
-        om_est += vel_alpha * (om_raw - om_est)
-        th_meas = thm_meas * inv_N
-
-        # --- outer loop: model follower (model_follower.model_follower_step) --------
-        dsp = x_ref - anchor
-        ad = abs(dsp)
-        if ad <= detent:
-            f_sp = preload * dsp * inv_detent
-        else:
-            f_sp = preload + gradient * (ad - detent)
-            if dsp <= 0.0:
-                f_sp = -f_sp
-        F_other = f_meas + F_off - k_spring * f_sp
-        if x_ref > half_travel:
-            f_st = k_mf * (x_ref - half_travel) + c_mf * v_ref
-            if f_st > 0.0:
-                F_other -= f_st
-        elif x_ref < -half_travel:
-            f_st = k_mf * (x_ref + half_travel) + c_mf * v_ref
-            if f_st < 0.0:
-                F_other -= f_st
-        a0 = v_ref + dt_m * F_other
-        if abs(a0) <= fr_mf:
-            v1 = 0.0
-        else:
-            v1 = (a0 - math.copysign(fr_mf, a0)) * inv_mf_den
-        x_ref = x_ref + dt_l * v1
-        a_ref = (v1 - v_ref) * inv_dt_l
-        v_ref = v1
-        sx = x_ref * inv_r
-        if sx > 0.99:
-            sx = 0.99
-        elif sx < -0.99:
-            sx = -0.99
+    for step in range(n_loop):
+        f_meas, thm_prev, om_est, th_meas, x_ref, v_ref, a_ref, sx = _sense_follow(
+            ks, noise_on, noise_f[step], t_cell_acc, th_d, thm_prev, om_est, x_ref, v_ref,
+            anchor, F_off, k_spring, fr_mf, inv_mf_den,
+        )  # fmt: skip
         th_ref = math.asin(sx)
-        inv_rc = inv_r / math.sqrt(1.0 - sx * sx)  # 1 / (r cos(th_ref))
-        om_ref = v_ref * inv_rc
-        al_ref = a_ref * inv_rc
-        # the drive torque that makes the lever follow the model (Figure 4's reference)
-        t_ref += (j_drive * al_ref - r * f_meas) * inv_N
-
-        # --- inner loop: P position, PI velocity, realised-torque anti-windup -------
-        v_cmd = om_ref + kpos * (th_ref - th_meas)
-        e_v = v_cmd - om_est
-        t_u = kv * e_v + int_v
-        if t_u > t_max:
-            t_cmd = t_max
-            sat_t += 1.0
-            int_v += dt_ki_v * (e_v + (t_cmd - t_u) * inv_kv)
-        elif t_u < -t_max:
-            t_cmd = -t_max
-            sat_t += 1.0
-            int_v += dt_ki_v * (e_v + (t_cmd - t_u) * inv_kv)
-        else:
-            t_cmd = t_u
-            int_v += dt_ki_v * e_v
-        iq_ref = t_cmd * inv_kt
-        if iq_ref > imax:
-            iq_ref = imax
-        elif iq_ref < -imax:
-            iq_ref = -imax
-
+        dt_ref, t_cmd, dsat, int_v, iq_ref = _inner_loop(
+            ki, sx, th_ref, v_ref, a_ref, f_meas, th_meas, om_est, int_v
+        )
+        t_ref += dt_ref
+        sat_t += dsat
         # gravity torque on the lever (evaluated at the outer-loop rate)
         t_grav = lut(th_l, g_theta, g_torque)
-        t_ext = hand_torque + t_grav
-
         t_cell_acc = 0.0
         alpha_l_acc = 0.0
         for _k in range(n_cur):
-            # --- FOC: the measured angle's error rotates the measured currents ------
-            thm_q = math.floor(N * th_d * inv_menc + 0.5) * menc_q
-            delta = poles * (thm_q - N * th_d)
-            d2 = delta * delta
-            cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0))
-            sd = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
-            w_e = pN * om_d
-            id_m = cd * i_d + sd * i_q
-            iq_m = cd * i_q - sd * i_d
-            # --- d/q PI with decoupling, circle limit, realised-voltage anti-windup --
-            e_d = -id_m
-            e_q = iq_ref - iq_m
-            ud_ref = kp_d * e_d + int_d
-            uq_ref = kp_q * e_q + int_q
-            if decouple:
-                ud_ref -= w_e * L_q * iq_m
-                uq_ref += w_e * (L_d * id_m + psi)
-            m2 = ud_ref * ud_ref + uq_ref * uq_ref
-            if m2 > umax2:
-                k = u_max / math.sqrt(m2)
-                u_d = ud_ref * k
-                u_q = uq_ref * k
-                sat_v += 1.0
-                int_d += tk_d * (e_d + (u_d - ud_ref) * inv_kp_d)
-                int_q += tk_q * (e_q + (u_q - uq_ref) * inv_kp_q)
-            else:
-                u_d = ud_ref
-                u_q = uq_ref
-                int_d += tk_d * e_d
-                int_q += tk_q * e_q
-            # inverter: controller-frame voltage -> true rotor frame
-            ud_p = cd * u_d - sd * u_q
-            uq_p = sd * u_d + cd * u_q
-            # --- PMSM: exact ZOH step ---------------------------------------------
-            te0 = (psi + dL * i_d) * i_q
-            i_d, i_q = zoh_dq_step_fast(i_d, i_q, ud_p, uq_p, w_e, z)
-            te = kte * 0.5 * (te0 + (psi + dL * i_d) * i_q)
-            # --- mechanics -----------------------------------------------------------
-            if backlash:
-                th_l, om_l, th_d, om_d, alpha_l, t_cell = backlash_step(
-                    th_l,
-                    om_l,
-                    th_d,
-                    om_d,
-                    N * te,
-                    hand_torque,
-                    t_grav,
-                    j_drive,
-                    j_lever,
-                    p[_P.C_HW] - p[_P.C_LEV],
-                    p[_P.T_HW] - p[_P.T_LEV],
-                    p[_P.C_LEV],
-                    p[_P.T_LEV],
-                    p[_P.K_GEAR],
-                    p[_P.C_GEAR],
-                    p[_P.HALF_BACKLASH],
-                    th_stop,
-                    k_stop,
-                    c_stop,
-                    dt_c,
-                )
-            else:
-                # rigid gear (lever.rigid_step): stops, implicit viscous + Coulomb friction
-                t_o = N * te + t_ext
-                if th_l > th_stop:
-                    t_s = -(k_stop * (th_l - th_stop) + c_stop * om_l)
-                    if t_s < 0.0:
-                        t_o += t_s
-                elif th_l < -th_stop:
-                    t_s = -(k_stop * (th_l + th_stop) + c_stop * om_l)
-                    if t_s > 0.0:
-                        t_o += t_s
-                a0 = om_l + dtJ * t_o
-                if abs(a0) <= frJ:
-                    om1 = 0.0
-                else:
-                    om1 = (a0 - math.copysign(frJ, a0)) * inv_fden
-                alpha_l = (om1 - om_l) * inv_dt_c
-                th_l = th_l + dt_c * om1
-                om_l = om1
-                t_cell = t_ext - j_lever * alpha_l
-                th_d = th_l
-                om_d = om_l
+            th_l, om_l, th_d, om_d, i_d, i_q, int_d, int_q, u_d, u_q, te, dsv, t_cell, alpha_l = _substep(
+                kc, True, backlash, decouple, th_l, om_l, th_d, om_d, i_d, i_q, int_d, int_q, iq_ref,
+                hand_torque, t_grav,
+            )  # fmt: skip
+            sat_v += dsv
             t_cell_acc += t_cell
             alpha_l_acc += alpha_l
         t_cell_acc *= inv_ncur
         alpha_l_acc *= inv_ncur
-        acc_sum += r * alpha_l_acc + p[_P.G] * math.cos(p[_P.ELEV] + th_l)
+        acc_sum += _accel(ka, alpha_l_acc, th_l)
 
-    s[_S.T] += n_loop * dt_l
+    s[_S.T] += n_loop * p[_P.DT_L]
     s[_S.TH_L] = th_l
     s[_S.OM_L] = om_l
     s[_S.TH_D] = th_d
@@ -645,14 +895,272 @@ def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
     s[_S.HAND] = hand_torque
     s[_S.STUCK] = 1.0 if v_ref == 0.0 else 0.0
     s[_S.F_MEAS] = f_meas
-    # reported measurements (end of period): hinge encoder, load cell, rate, accelerometer
-    s[_S.MEAS_TH] = math.floor(th_l * p[_P.INV_ENCQ] + 0.5) * p[_P.ENC_Q] if noise_on else th_l
-    s[_S.MEAS_TQ] = f_meas * r
-    s[_S.MEAS_RATE] = om_est
-    acc = acc_sum / n_loop
-    if noise_on:
-        acc += p[_P.ACC_BIAS] + p[_P.ACC_NOISE] * noise_a
-    s[_S.MEAS_ACC] = acc
+    _report(s, p, noise_on, f_meas, om_est, acc_sum, noise_a)
+
+
+#: the lane kernel's working rows (one value per lane each)
+_W = _layout(
+    "W",
+    "TH_L",
+    "OM_L",
+    "TH_D",
+    "OM_D",
+    "ID",
+    "IQ",
+    "INT_D",
+    "INT_Q",
+    "XREF",
+    "VREF",
+    "AREF",
+    "INT_V",
+    "OM_EST",
+    "THM_PREV",
+    "TCELL",
+    "ALPHA_L",
+    "UD",
+    "UQ",
+    "TE",
+    "TCMD",
+    "IQREF",
+    "TREF",
+    "SAT_V",
+    "SAT_T",
+    "F_MEAS",
+    "ACC_SUM",
+    "TH_MEAS",
+    "SX",
+    "TH_REF",
+    "TGRAV",
+    "HAND",
+    "FR_MF",
+    "INV_MF_DEN",
+    "K_SPRING",
+    "F_OFF",
+    "ANCHOR",
+)
+_NW = _W.size
+#: most lanes :func:`emulator_period_lanes` takes (its working rows' length)
+LANES = 16
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def emulator_period_lanes(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a):
+    """:func:`emulator_period` for ``L = s.shape[0]`` emulators side by side, in place.
+
+    ``s`` (L, S.size) states, ``cmd`` (L, C.size) command rows, ``hand_torque`` (L,),
+    ``noise_f`` (L, n_loop), ``noise_a`` (L,); ``p`` and the gravity table are shared.
+
+    The same pieces as :func:`emulator_period` (the same source), scheduled the other way
+    round: each piece runs as a short loop over the lanes, on one working row per
+    variable, so the compiler packs the lanes into SIMD registers and the lanes'
+    dependency chains overlap (about twice the throughput per emulator of the one-emulator
+    schedule from about 12 lanes on; with fewer lanes the loops do not vectorise). The
+    non-vectorisable pieces (``asin``, the gravity table, ``cos``) run lane by lane; a
+    current-loop step in which any lane is beyond the ZOH series, or with the backlash
+    gear, runs :func:`_substep`'s general branches lane by lane.
+    """
+    L = s.shape[0]
+    ks = _consts_sense(p)
+    ki = _consts_inner(p)
+    kc = _consts_substep(p)
+    ka = _consts_accel(p)
+    zc = kc[-1]
+    p_n = p[_P.PN]
+    n_loop = int(p[_P.N_LOOP])
+    n_cur = int(p[_P.N_CUR])
+    inv_ncur = 1.0 / n_cur
+    backlash = p[_P.HALF_BACKLASH] > 0.0
+    noise_on = p[_P.NOISE_ON] > 0.0
+    decouple = p[_P.DECOUPLE] > 0.0
+
+    if L > LANES:
+        raise ValueError("emulator_period_lanes: more lanes than LANES")
+    # working rows of a compile-time length: the compiler sees that the rows do not
+    # overlap (with a run-time length it would need more memory checks than it makes)
+    w = np.empty((_NW, LANES))
+    th_l = w[_W.TH_L]
+    om_l = w[_W.OM_L]
+    th_d = w[_W.TH_D]
+    om_d = w[_W.OM_D]
+    i_d = w[_W.ID]
+    i_q = w[_W.IQ]
+    int_d = w[_W.INT_D]
+    int_q = w[_W.INT_Q]
+    x_ref = w[_W.XREF]
+    v_ref = w[_W.VREF]
+    a_ref = w[_W.AREF]
+    int_v = w[_W.INT_V]
+    om_est = w[_W.OM_EST]
+    thm_prev = w[_W.THM_PREV]
+    t_cell_acc = w[_W.TCELL]
+    alpha_l_acc = w[_W.ALPHA_L]
+    u_d = w[_W.UD]
+    u_q = w[_W.UQ]
+    te = w[_W.TE]
+    t_cmd = w[_W.TCMD]
+    iq_ref = w[_W.IQREF]
+    t_ref = w[_W.TREF]
+    sat_v = w[_W.SAT_V]
+    sat_t = w[_W.SAT_T]
+    f_meas = w[_W.F_MEAS]
+    acc_sum = w[_W.ACC_SUM]
+    th_meas = w[_W.TH_MEAS]
+    sxa = w[_W.SX]
+    th_ref = w[_W.TH_REF]
+    t_grav = w[_W.TGRAV]
+    hand = w[_W.HAND]
+    fr_mf = w[_W.FR_MF]
+    inv_mf_den = w[_W.INV_MF_DEN]
+    k_spring = w[_W.K_SPRING]
+    F_off = w[_W.F_OFF]
+    anchor = w[_W.ANCHOR]
+    for j in range(L):
+        sj = s[j]
+        th_l[j] = sj[_S.TH_L]
+        om_l[j] = sj[_S.OM_L]
+        th_d[j] = sj[_S.TH_D]
+        om_d[j] = sj[_S.OM_D]
+        i_d[j] = sj[_S.ID]
+        i_q[j] = sj[_S.IQ]
+        int_d[j] = sj[_S.INT_D]
+        int_q[j] = sj[_S.INT_Q]
+        x_ref[j] = sj[_S.XREF]
+        v_ref[j] = sj[_S.VREF]
+        a_ref[j] = sj[_S.AREF]
+        int_v[j] = sj[_S.INT_V]
+        om_est[j] = sj[_S.OM_EST]
+        thm_prev[j] = sj[_S.THM_PREV]
+        t_cell_acc[j] = sj[_S.TCELL]
+        alpha_l_acc[j] = sj[_S.ALPHA_L]
+        u_d[j] = sj[_S.UD]
+        u_q[j] = sj[_S.UQ]
+        te[j] = sj[_S.TE]
+        t_cmd[j] = sj[_S.TCMD]
+        iq_ref[j] = sj[_S.IQREF]
+        f_meas[j] = sj[_S.F_MEAS]
+        t_ref[j] = 0.0
+        sat_v[j] = 0.0
+        sat_t[j] = 0.0
+        acc_sum[j] = 0.0
+        hand[j] = hand_torque[j]
+        cj = cmd[j]
+        fr_mf[j] = p[_P.DT_M] * cj[_C.FRIC_N]
+        inv_mf_den[j] = 1.0 / (1.0 + p[_P.DT_L] * cj[_C.DAMP] / p[_P.M_REF])
+        k_spring[j] = cj[_C.SPRING_GAIN]
+        F_off[j] = cj[_C.OFFSET_N]
+        anchor[j] = cj[_C.ANCHOR_M]
+
+    for step in range(n_loop):
+        for j in range(L):
+            fm, thm, oe, thms, xr, vr, ar, sx = _sense_follow(
+                ks, noise_on, noise_f[j, step], t_cell_acc[j], th_d[j], thm_prev[j], om_est[j],
+                x_ref[j], v_ref[j], anchor[j], F_off[j], k_spring[j], fr_mf[j], inv_mf_den[j],
+            )  # fmt: skip
+            f_meas[j] = fm
+            thm_prev[j] = thm
+            om_est[j] = oe
+            th_meas[j] = thms
+            x_ref[j] = xr
+            v_ref[j] = vr
+            a_ref[j] = ar
+            sxa[j] = sx
+        for j in range(L):
+            th_ref[j] = math.asin(sxa[j])
+            t_grav[j] = lut(th_l[j], g_theta, g_torque)
+        for j in range(L):
+            dt_ref, tc, dsat, iv, iqr = _inner_loop(
+                ki, sxa[j], th_ref[j], v_ref[j], a_ref[j], f_meas[j], th_meas[j], om_est[j], int_v[j]
+            )
+            t_ref[j] += dt_ref
+            t_cmd[j] = tc
+            sat_t[j] += dsat
+            int_v[j] = iv
+            iq_ref[j] = iqr
+            t_cell_acc[j] = 0.0
+            alpha_l_acc[j] = 0.0
+        for _k in range(n_cur):
+            general = backlash
+            if not backlash:
+                n_out = 0
+                for j in range(L):
+                    n_out += 0 if _zoh_series_ok(om_d[j], p_n, zc) else 1
+                general = n_out > 0
+            if general:
+                for j in range(L):
+                    tl, ol, td, od, idj, iqj, xd, xq, ud, uq, tej, dsv, tcell, al = _substep(
+                        kc, True, backlash, decouple, th_l[j], om_l[j], th_d[j], om_d[j], i_d[j], i_q[j],
+                        int_d[j], int_q[j], iq_ref[j], hand[j], t_grav[j],
+                    )  # fmt: skip
+                    th_l[j] = tl
+                    om_l[j] = ol
+                    th_d[j] = td
+                    om_d[j] = od
+                    i_d[j] = idj
+                    i_q[j] = iqj
+                    int_d[j] = xd
+                    int_q[j] = xq
+                    u_d[j] = ud
+                    u_q[j] = uq
+                    te[j] = tej
+                    sat_v[j] += dsv
+                    t_cell_acc[j] += tcell
+                    alpha_l_acc[j] += al
+            else:
+                for j in range(L):
+                    tl, ol, td, od, idj, iqj, xd, xq, ud, uq, tej, dsv, tcell, al = _substep(
+                        kc, False, False, decouple, th_l[j], om_l[j], th_d[j], om_d[j], i_d[j], i_q[j],
+                        int_d[j], int_q[j], iq_ref[j], hand[j], t_grav[j],
+                    )  # fmt: skip
+                    th_l[j] = tl
+                    om_l[j] = ol
+                    th_d[j] = td
+                    om_d[j] = od
+                    i_d[j] = idj
+                    i_q[j] = iqj
+                    int_d[j] = xd
+                    int_q[j] = xq
+                    u_d[j] = ud
+                    u_q[j] = uq
+                    te[j] = tej
+                    sat_v[j] += dsv
+                    t_cell_acc[j] += tcell
+                    alpha_l_acc[j] += al
+        for j in range(L):
+            t_cell_acc[j] *= inv_ncur
+            alpha_l_acc[j] *= inv_ncur
+            acc_sum[j] += _accel(ka, alpha_l_acc[j], th_l[j])
+
+    for j in range(L):
+        sj = s[j]
+        sj[_S.T] += n_loop * p[_P.DT_L]
+        sj[_S.TH_L] = th_l[j]
+        sj[_S.OM_L] = om_l[j]
+        sj[_S.TH_D] = th_d[j]
+        sj[_S.OM_D] = om_d[j]
+        sj[_S.ID] = i_d[j]
+        sj[_S.IQ] = i_q[j]
+        sj[_S.INT_D] = int_d[j]
+        sj[_S.INT_Q] = int_q[j]
+        sj[_S.XREF] = x_ref[j]
+        sj[_S.VREF] = v_ref[j]
+        sj[_S.AREF] = a_ref[j]
+        sj[_S.INT_V] = int_v[j]
+        sj[_S.OM_EST] = om_est[j]
+        sj[_S.THM_PREV] = thm_prev[j]
+        sj[_S.TCELL] = t_cell_acc[j]
+        sj[_S.ALPHA_L] = alpha_l_acc[j]
+        sj[_S.UD] = u_d[j]
+        sj[_S.UQ] = u_q[j]
+        sj[_S.TE] = te[j]
+        sj[_S.TCMD] = t_cmd[j]
+        sj[_S.IQREF] = iq_ref[j]
+        sj[_S.TREF] = t_ref[j] / n_loop
+        sj[_S.SAT_V] = sat_v[j]
+        sj[_S.SAT_T] = sat_t[j]
+        sj[_S.HAND] = hand[j]
+        sj[_S.STUCK] = 1.0 if v_ref[j] == 0.0 else 0.0
+        sj[_S.F_MEAS] = f_meas[j]
+        _report(sj, p, noise_on, f_meas[j], om_est[j], acc_sum[j], noise_a[j])
 
 
 @njit(cache=True, error_model="numpy")

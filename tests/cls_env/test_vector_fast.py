@@ -4,7 +4,7 @@ Rows draw sensor noise and gust for up to ``NOISE_STEPS`` agent steps at a time
 (``cls_env.vector`` module doc); a reset without a seed rewinds the row's generator to
 where a single env's would be. Tolerances are the vector env's (tests/cls_env/test_vector.py):
 position within 2 encoder counts, height within 1 mm; the first observation after a reset
-is the same bit for bit.
+is the same bit for bit. A full block of ``LANES`` rows runs the vectorised lane kernel.
 """
 
 import gymnasium as gym
@@ -13,6 +13,7 @@ import pytest
 
 import cls_env  # noqa: F401
 from cls_env.vector import NOISE_STEPS, CLSCollectiveVectorEnv
+from hardware.emulator import LANES
 
 
 def _actions(n_envs, rng):
@@ -49,4 +50,18 @@ def test_rows_reproduce_single_envs_across_blocks_and_unseeded_resets():
     obs_s = np.stack([e.reset()[0] for e in singles])
     np.testing.assert_array_equal(obs_v, obs_s)
     _compare(vec, singles, 30, rng)
+    vec.close()
+
+
+def test_rows_of_a_full_lane_block_reproduce_single_envs():
+    """A block of ``LANES`` rows runs the vectorised lane kernel (and one more row, a block
+    of its own); each row still reproduces its single env (which runs the one-emulator
+    kernel), within the same tolerances."""
+    n = LANES + 1
+    vec = CLSCollectiveVectorEnv(n, gust_intensity=0.5)
+    singles = [gym.make("CLSCollective-v0", gust_intensity=0.5) for _ in range(n)]
+    vec.reset(seed=list(range(20, 20 + n)))
+    for i, e in enumerate(singles):
+        e.reset(seed=20 + i)
+    _compare(vec, singles, 40, np.random.default_rng(2))
     vec.close()

@@ -1,0 +1,146 @@
+"""The lane kernel (many emulators side by side, the batch's path) against the one-emulator
+kernel (issue 7: a faster path must give the reference path's trajectories within a stated
+tolerance).
+
+``hardware.emulator.emulator_period_lanes`` runs the same compiled pieces as
+``emulator_period`` (``_sense_follow``, ``_inner_loop``, ``_substep``), scheduled as loops over
+the lanes that the compiler vectorises; the results differ by rounding only (the vector code
+contracts multiply-adds where the scalar code may not), which now and then flips a quantised
+sensor reading. The tolerances are those of tests/hardware/test_fast_path.py (fast kernel
+against the reference kernel): lever angle and reference position within 1e-6 rad / m,
+reported hinge angle within 1 encoder count, reported torque within 0.05 N m, motor torque
+within 0.01 N m; every lane with its own hand torque and noise, with and without sensor
+noise, the torque and voltage limits, the end stops and the backlash variant; with a full
+block of ``LANES`` lanes (vectorised) and with few lanes (the loops' scalar remainder).
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from hardware.backend import Commands
+from hardware.emulator import LANES, EmulatorBackend, P, S, emulator_period, emulator_period_lanes
+from hardware.params import EmulatorConfig
+
+
+def _hand(n, amp=6.0):
+    t = np.arange(n) * 1e-3
+    return amp * np.sin(2 * np.pi * 1.3 * t) + 4.0 * np.sign(np.sin(2 * np.pi * 0.4 * t))
+
+
+CASES = {
+    "moving lever": (EmulatorConfig(), _hand(3000), Commands(damping_numerator=0.1, damping_denominator=1.0)),
+    "noise off": (
+        replace(EmulatorConfig(), sensor_noise=False),
+        _hand(2000),
+        Commands(damping_numerator=0.2, damping_denominator=1.0, friction_setting=20.0),
+    ),
+    "end stops and torque limit": (
+        EmulatorConfig(),
+        np.r_[np.full(1000, 120.0), np.full(1000, -120.0)],
+        Commands(damping_numerator=0.033, damping_denominator=1.0, scale_percent=0.0),
+    ),
+    "voltage limit": (
+        replace(EmulatorConfig(), pmsm=replace(EmulatorConfig().pmsm, u_dc_V=7.0)),
+        _hand(2000, amp=30.0),
+        Commands(damping_numerator=0.033, damping_denominator=1.0),
+    ),
+    "backlash": (
+        replace(EmulatorConfig(), lever=replace(EmulatorConfig().lever, backlash_mm=0.2)),
+        _hand(2000),
+        Commands(damping_numerator=0.1, damping_denominator=1.0),
+    ),
+}
+
+
+def _both(cfg, hand, commands, n_lanes, seed=0):
+    """Per-lane trajectories of the lane kernel and of the one-emulator kernel."""
+    emu = EmulatorBackend(cfg, np.random.default_rng(seed))
+    emu._load_commands(commands, 0.0)
+    emu.reset(hinge_angle_rad=0.01)
+    n = hand.size
+    rng = np.random.default_rng(seed + 1)
+    nf = rng.uniform(-1.0, 1.0, (n, n_lanes, cfg.rates.n_loop))
+    na = rng.standard_normal((n, n_lanes))
+    scale = np.linspace(1.0, 0.4, n_lanes)  # every lane its own hand torque
+    s_one = np.tile(emu._s, (n_lanes, 1))
+    s_lanes = s_one.copy()
+    cmd = np.tile(emu._cmd[0], (n_lanes, 1))
+    one = np.empty((n, n_lanes, S.size))
+    lanes = np.empty_like(one)
+    for k in range(n):
+        h = hand[k] * scale
+        for j in range(n_lanes):
+            emulator_period(s_one[j], emu._p, emu._g_theta, emu._g_torque, cmd[j], h[j], nf[k, j], na[k, j])
+        emulator_period_lanes(s_lanes, emu._p, emu._g_theta, emu._g_torque, cmd, h, nf[k], na[k])
+        one[k] = s_one
+        lanes[k] = s_lanes
+    return one, lanes
+
+
+def _check(one, lanes):
+    np.testing.assert_allclose(lanes[..., S.TH_L], one[..., S.TH_L], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(lanes[..., S.XREF], one[..., S.XREF], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(lanes[..., S.MEAS_TH], one[..., S.MEAS_TH], rtol=0, atol=2e-5 * 1.001)
+    np.testing.assert_allclose(lanes[..., S.MEAS_TQ], one[..., S.MEAS_TQ], rtol=0, atol=0.05)
+    np.testing.assert_allclose(lanes[..., S.MEAS_RATE], one[..., S.MEAS_RATE], rtol=0, atol=0.02)
+    np.testing.assert_allclose(lanes[..., S.TE], one[..., S.TE], rtol=0, atol=0.01)
+    np.testing.assert_array_equal(lanes[..., S.T], one[..., S.T])
+    for slot in (S.SAT_T, S.SAT_V):
+        assert np.mean(lanes[..., slot] != one[..., slot]) <= 0.01
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_lane_kernel_matches_one_emulator_kernel(name):
+    cfg, hand, cmd = CASES[name]
+    one, lanes = _both(cfg, hand, cmd, LANES)
+    assert np.ptp(one[..., S.TH_L]) > 1e-3  # the lever really moves
+    _check(one, lanes)
+    if name == "end stops and torque limit":
+        assert one[..., S.SAT_T].max() > 0
+        assert np.abs(one[..., S.TH_L]).max() > EmulatorBackend(cfg).params[P.THETA_STOP]
+    if name == "voltage limit":
+        assert one[..., S.SAT_V].max() > 0
+
+
+@pytest.mark.parametrize("n_lanes", [1, 3, LANES - 1])
+def test_lane_kernel_with_fewer_lanes(n_lanes):
+    cfg, hand, cmd = CASES["moving lever"]
+    one, lanes = _both(cfg, hand[:1500], cmd, n_lanes)
+    _check(one, lanes)
+
+
+def test_lane_beyond_the_zoh_series_takes_the_general_step():
+    """A lane at an electrical speed beyond the ZOH step's series (``|y| >= 0.09``) makes
+    that current-loop step general for all lanes; the result is still the one-emulator
+    kernel's."""
+    cfg = replace(EmulatorConfig(), sensor_noise=False)
+    emu = EmulatorBackend(cfg, np.random.default_rng(0))
+    emu._load_commands(Commands(damping_numerator=0.1, damping_denominator=1.0), 0.0)
+    emu.reset(hinge_angle_rad=0.01)
+    p = emu._p
+    om_fast = 8000.0 / p[P.PN]  # w_e h = 0.4: beyond the series
+    s_one = np.tile(emu._s, (LANES, 1))
+    s_one[2, S.OM_L] = s_one[2, S.OM_D] = om_fast
+    s_lanes = s_one.copy()
+    cmd = np.tile(emu._cmd[0], (LANES, 1))
+    nf = np.zeros((LANES, cfg.rates.n_loop))
+    na = np.zeros(LANES)
+    hand = np.linspace(-2.0, 2.0, LANES)
+    emulator_period_lanes(s_lanes, p, emu._g_theta, emu._g_torque, cmd, hand, nf, na)
+    for j in range(LANES):
+        emulator_period(s_one[j], p, emu._g_theta, emu._g_torque, cmd[j], hand[j], nf[j], na[j])
+    np.testing.assert_allclose(s_lanes, s_one, rtol=1e-9, atol=1e-12)
+    assert s_lanes[2, S.SAT_V] > 0  # the fast lane really is far out
+
+
+def test_too_many_lanes_raise():
+    emu = EmulatorBackend(EmulatorConfig())
+    n = LANES + 1
+    s = np.tile(emu._s, (n, 1))
+    cmd = np.tile(emu._cmd[0], (n, 1))
+    with pytest.raises(ValueError, match="LANES"):
+        emulator_period_lanes(
+            s, emu._p, emu._g_theta, emu._g_torque, cmd, np.zeros(n), np.zeros((n, 5)), np.zeros(n)
+        )
