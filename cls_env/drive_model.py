@@ -32,6 +32,7 @@ import numpy as np
 from numba import njit
 
 from hardware.layout import layout as _layout
+from hardware.lookup import interp
 
 __all__ = ["DriveParams", "DriveModel", "drive_step", "D", "DP"]
 
@@ -155,7 +156,7 @@ def drive_step(d, p, gx, gy, ftr, ptr_button, tb_up, tb_down, pos):
     ts = p[_DP.TS]
     half = p[_DP.HALF_TRAVEL]
     # anti-gravity command runs continuously (so it is settled when the spring releases)
-    d[_D.AG] += p[_DP.AG_ALPHA] * (-np.interp(pos, gx, gy) - d[_D.AG])
+    d[_D.AG] += p[_DP.AG_ALPHA] * (-interp(pos, gx, gy) - d[_D.AG])
     # PTR latch toggles on each push (rising edge), once initialised like every button
     if ptr_button and not d[_D.PTR_PREV] > 0.0 and d[_D.INIT_DONE] > 0.0:
         d[_D.PTR_LATCH] = 0.0 if d[_D.PTR_LATCH] > 0.0 else 1.0
