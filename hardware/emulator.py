@@ -953,9 +953,9 @@ def emulator_period_lanes(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, no
     The same pieces as :func:`emulator_period` (the same source), scheduled the other way
     round: each piece runs as a short loop over the lanes, on one working row per
     variable, so the compiler packs the lanes into SIMD registers and the lanes'
-    dependency chains overlap (about twice the throughput per emulator of the one-emulator
-    schedule from about 12 lanes on; with fewer lanes the loops do not vectorise). The
-    non-vectorisable pieces (``asin``, the gravity table, ``cos``) run lane by lane; a
+    dependency chains overlap (one thread, AVX2: ~0.82 us per emulator-period at 16 lanes,
+    ~1.0 us at 4, against ~1.5 us for :func:`emulator_period`; with one lane the working
+    rows make it slower than that). The non-vectorisable pieces (``asin``, the gravity table, ``cos``) run lane by lane; a
     current-loop step in which any lane is beyond the ZOH series, or with the backlash
     gear, runs :func:`_substep`'s general branches lane by lane.
     """
