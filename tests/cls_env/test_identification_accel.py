@@ -48,7 +48,7 @@ def synthetic(c, fd, seed, duration_s=30.0):
     t_true_acc = np.arange(0.0, duration_s, TS_ACC)
     xa, _, aa = lever_motion(t_true_acc, phase)
     acc = aa + acc_gravity(xa) + 0.05 + 0.02 * rng.standard_normal(t_true_acc.size)
-    t_stamp = t_true_acc - OFFSET     # accelerometer clock: t_true = t_stamp + OFFSET
+    t_stamp = t_true_acc - OFFSET  # accelerometer clock: t_true = t_stamp + OFFSET
     return t, x_meas, f_meas, t_stamp, acc
 
 
@@ -56,7 +56,7 @@ def synthetic(c, fd, seed, duration_s=30.0):
 @pytest.mark.parametrize("c, fd", [(146.4, 1.0), (73.2, 2.0)])
 def test_accelerometer_estimates_within_ten_percent_of_cls_only(c, fd, seed):
     t, x, f, ta, acc = synthetic(c, fd, seed)
-    xt = np.linspace(-0.06, 0.06, 121)   # characterised gravity table, as in the paper
+    xt = np.linspace(-0.06, 0.06, 121)  # characterised gravity table, as in the paper
     res = accelerometer_cross_check(t, x, f, ta, acc, (xt, acc_gravity(xt)))
     assert res.time_offset_s == pytest.approx(OFFSET, abs=2e-3)
     assert res.damping_discrepancy < 0.10

@@ -34,10 +34,10 @@ def static_data(c, fd, seed, duration_s=20.0):
     rng = np.random.default_rng(seed)
     t = np.arange(0.0, duration_s, TS)
     phase = rng.uniform(0, 2 * np.pi, 2)
-    x = 0.03 * np.sin(2 * np.pi * 0.4 * t + phase[0]) + 0.01 * np.sin(2 * np.pi * 1.1 * t
-                                                                       + phase[1])
-    v = 0.03 * 2 * np.pi * 0.4 * np.cos(2 * np.pi * 0.4 * t + phase[0]) + \
-        0.01 * 2 * np.pi * 1.1 * np.cos(2 * np.pi * 1.1 * t + phase[1])
+    x = 0.03 * np.sin(2 * np.pi * 0.4 * t + phase[0]) + 0.01 * np.sin(2 * np.pi * 1.1 * t + phase[1])
+    v = 0.03 * 2 * np.pi * 0.4 * np.cos(2 * np.pi * 0.4 * t + phase[0]) + 0.01 * 2 * np.pi * 1.1 * np.cos(
+        2 * np.pi * 1.1 * t + phase[1]
+    )
     f = c * v + fd * np.sign(v) + gravity_profile(x)
     f_meas = np.round((f + rng.uniform(-0.05, 0.05, t.size)) / 0.01) * 0.01
     x_meas = np.round(x / 1e-5) * 1e-5

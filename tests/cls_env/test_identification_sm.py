@@ -41,8 +41,8 @@ MASS = 100.0
 STIFF = 170.0
 # emulator damping 0.01464 N s/mm / setting (PARAMETERS.md section 1), in N s/m
 DAMPINGS = [14.64 / r for r in (0.033, 0.1, 0.2, 0.3)]
-E_BOUND = 0.055     # 0.05 N uniform + half of the 0.01 N quantum
-N_BOUND = 5e-6      # half of the 10 um encoder quantum
+E_BOUND = 0.055  # 0.05 N uniform + half of the 0.01 N quantum
+N_BOUND = 5e-6  # half of the 10 um encoder quantum
 #: the paper's tables (a copy of shared/reference/paper-tables.json, kept with the tests)
 PAPER = json.loads((Path(__file__).resolve().parents[1] / "fixtures" / "paper-tables.json").read_text())
 
@@ -84,24 +84,33 @@ def exact_lp(x, f, E, N, p1, p2, sense, p3_box):
     nv = 1 + n + m
     rows = np.concatenate([r] * 5)
     cols = np.concatenate([np.zeros(m, int), 1 + k, 1 + k - 1, 1 + k - 2, 1 + n + r])
-    vals = np.concatenate([-f[:-2] * ph, np.full(m, -N), np.full(m, (2 - p1) * N),
-                           np.full(m, -(1 - p1 + p2) * N), np.full(m, wh)])
+    vals = np.concatenate(
+        [
+            -f[:-2] * ph,
+            np.full(m, -N),
+            np.full(m, (2 - p1) * N),
+            np.full(m, -(1 - p1 + p2) * N),
+            np.full(m, wh),
+        ]
+    )
     A_eq = sp.csr_matrix((vals, (rows, cols)), shape=(m, nv))
     b_eq = -(d2 + p1 * d1 + p2 * x[:-2] - pc * f[:-2])
     sc = np.abs(A_eq).max(axis=1).toarray().ravel()
     A_eq = sp.diags(1 / sc) @ A_eq
     b_eq = b_eq / sc
     # |w| <= E p3:  wh g -/+ E (pc + ph s) <= 0
-    A_ub = sp.vstack([sp.hstack([sp.csr_matrix(np.full((m, 1), -E * ph)), sp.csr_matrix((m, n)),
-                                 sp.identity(m) * wh]),
-                      sp.hstack([sp.csr_matrix(np.full((m, 1), -E * ph)), sp.csr_matrix((m, n)),
-                                 -sp.identity(m) * wh])], format="csr")
+    A_ub = sp.vstack(
+        [
+            sp.hstack([sp.csr_matrix(np.full((m, 1), -E * ph)), sp.csr_matrix((m, n)), sp.identity(m) * wh]),
+            sp.hstack([sp.csr_matrix(np.full((m, 1), -E * ph)), sp.csr_matrix((m, n)), -sp.identity(m) * wh]),
+        ],
+        format="csr",
+    )
     b_ub = np.full(2 * m, E * pc)
     cost = np.zeros(nv)
     cost[0] = sense
     for method in ("highs", "highs-ipm"):  # retry once if the first reports numerical trouble
-        res = linprog(cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=(-1, 1),
-                      method=method)
+        res = linprog(cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=(-1, 1), method=method)
         if res.status in (0, 2):
             break
     if res.status != 0:
@@ -197,8 +206,12 @@ def test_lp_pui_matches_exact_branch_and_bound_within_one_percent(c):
     assert res.status == "ok"
     p_true = p_from_physical(MASS, c, STIFF, TS)
     qbox = res.p_pui.copy()
-    puis = {"p1": res.p_pui[0], "p3": res.p_pui[2], "damping": res.damping_pui_N_s_per_m,
-            "stiffness": res.stiffness_pui_N_per_m}
+    puis = {
+        "p1": res.p_pui[0],
+        "p3": res.p_pui[2],
+        "damping": res.damping_pui_N_s_per_m,
+        "stiffness": res.stiffness_pui_N_per_m,
+    }
     for name, (lo, hi) in puis.items():
         tol = 1e-3 * (hi - lo)
         ach_lo, bnd_lo = branch_and_bound(x, f, E, N, qbox, name, +1, p_true, tol, 40)
@@ -232,7 +245,9 @@ def test_pui_contains_truth_and_is_tighter_than_table1(c):
     # Table 1: the paper's relative widths (max - min) / LS (c), / 0.1 (m), / 0.17 (k)
     i = DAMPINGS.index(c)
     t1 = PAPER["table1_identification"]
-    paper_c = (t1["damping_Ns_per_mm"]["max"][i] - t1["damping_Ns_per_mm"]["min"][i]) / t1["damping_Ns_per_mm"]["ls"][i]
+    paper_c = (t1["damping_Ns_per_mm"]["max"][i] - t1["damping_Ns_per_mm"]["min"][i]) / t1[
+        "damping_Ns_per_mm"
+    ]["ls"][i]
     paper_m = (t1["mass_Ns2_per_mm"]["max"][i] - t1["mass_Ns2_per_mm"]["min"][i]) / 0.1
     paper_k = (t1["stiffness_N_per_mm"]["max"][i] - t1["stiffness_N_per_mm"]["min"][i]) / 0.17
     assert _rel_width(res.damping_pui_N_s_per_m, c) < paper_c
@@ -258,9 +273,11 @@ def test_too_small_bounds_are_never_a_silent_wrong_interval(scale, seed):
     c = DAMPINGS[2]
     x, f = euler_data(c, 500, seed=seed)
     res = set_membership_pui(x, f, TS, scale * E_BOUND, scale * N_BOUND)
-    truth_inside = (res.damping_pui_N_s_per_m[0] <= c <= res.damping_pui_N_s_per_m[1]
-                    and res.stiffness_pui_N_per_m[0] <= STIFF <= res.stiffness_pui_N_per_m[1]
-                    and res.mass_pui_kg[0] <= MASS <= res.mass_pui_kg[1])
+    truth_inside = (
+        res.damping_pui_N_s_per_m[0] <= c <= res.damping_pui_N_s_per_m[1]
+        and res.stiffness_pui_N_per_m[0] <= STIFF <= res.stiffness_pui_N_per_m[1]
+        and res.mass_pui_kg[0] <= MASS <= res.mass_pui_kg[1]
+    )
     if scale < 1.0:
         assert res.status in ("empty", "fragile"), (res.status, res.message)
     if res.status == "ok":
@@ -302,18 +319,19 @@ def test_windowed_pui_is_an_outer_bound_of_the_full_record():
     win = set_membership_pui_windowed(x, f, TS, E, N, window=300, overlap=20)
     assert win.status == full.status == "ok"
     tol = 1e-5  # LP tolerances and the 1e-7-of-width OBBT margins
-    for a, b in ((win.p_pui, full.p_pui),
-                 (win.damping_pui_N_s_per_m, full.damping_pui_N_s_per_m),
-                 (win.stiffness_pui_N_per_m, full.stiffness_pui_N_per_m),
-                 (win.mass_pui_kg, full.mass_pui_kg)):
+    for a, b in (
+        (win.p_pui, full.p_pui),
+        (win.damping_pui_N_s_per_m, full.damping_pui_N_s_per_m),
+        (win.stiffness_pui_N_per_m, full.stiffness_pui_N_per_m),
+        (win.mass_pui_kg, full.mass_pui_kg),
+    ):
         w = np.abs(b[..., 1] - b[..., 0])
         assert np.all(a[..., 0] <= b[..., 0] + tol * w)
         assert np.all(a[..., 1] >= b[..., 1] - tol * w)
     assert win.damping_pui_N_s_per_m[0] <= c <= win.damping_pui_N_s_per_m[1]
     assert win.stiffness_pui_N_per_m[0] <= STIFF <= win.stiffness_pui_N_per_m[1]
     # windows lose the coupling between windows: wider, but not absurdly so
-    assert _rel_width(win.damping_pui_N_s_per_m, c) < 3 * _rel_width(
-        full.damping_pui_N_s_per_m, c) + 0.05
+    assert _rel_width(win.damping_pui_N_s_per_m, c) < 3 * _rel_width(full.damping_pui_N_s_per_m, c) + 0.05
 
 
 def continuous_data(c: float, n_fine: int, seed: int, h: float = 0.001):
@@ -338,15 +356,21 @@ def test_continuous_data_need_the_model_mismatch_term():
     assert D > 0
     without = set_membership_pui(x, f, ts, 1.5 * E_BOUND, 1.5 * N_BOUND)
     with_d = set_membership_pui(x, f, ts, 1.5 * E_BOUND, 1.5 * N_BOUND, D)
-    inside = [with_d.damping_pui_N_s_per_m[0] <= c <= with_d.damping_pui_N_s_per_m[1],
-              with_d.stiffness_pui_N_per_m[0] <= STIFF <= with_d.stiffness_pui_N_per_m[1],
-              with_d.mass_pui_kg[0] <= MASS <= with_d.mass_pui_kg[1]]
+    inside = [
+        with_d.damping_pui_N_s_per_m[0] <= c <= with_d.damping_pui_N_s_per_m[1],
+        with_d.stiffness_pui_N_per_m[0] <= STIFF <= with_d.stiffness_pui_N_per_m[1],
+        with_d.mass_pui_kg[0] <= MASS <= with_d.mass_pui_kg[1],
+    ]
     assert with_d.status != "empty" and all(inside), with_d.message
     # without D the Euler model cannot hold for these data at the nominal parameters
     if without.status != "empty":
-        assert not (without.damping_pui_N_s_per_m[0] <= c <= without.damping_pui_N_s_per_m[1]
-                    and without.stiffness_pui_N_per_m[0] <= STIFF
-                    <= without.stiffness_pui_N_per_m[1]) or without.status == "fragile"
+        assert (
+            not (
+                without.damping_pui_N_s_per_m[0] <= c <= without.damping_pui_N_s_per_m[1]
+                and without.stiffness_pui_N_per_m[0] <= STIFF <= without.stiffness_pui_N_per_m[1]
+            )
+            or without.status == "fragile"
+        )
 
 
 def test_decimation_keeps_raw_samples_and_rejects_non_integer_ratios():
@@ -360,12 +384,15 @@ def test_decimation_keeps_raw_samples_and_rejects_non_integer_ratios():
         decimate_samples(x, f, 0.003, 0.01)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(Ts_s=0.0), "Ts_s"),
-    (dict(Ts_s=-0.01), "Ts_s"),
-    (dict(force_bound_N=-1.0), "force_bound_N"),
-    (dict(position_bound_m=float("nan")), "position_bound_m"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(Ts_s=0.0), "Ts_s"),
+        (dict(Ts_s=-0.01), "Ts_s"),
+        (dict(force_bound_N=-1.0), "force_bound_N"),
+        (dict(position_bound_m=float("nan")), "position_bound_m"),
+    ],
+)
 def test_bad_arguments_raise_value_error(kwargs, match):
     x, f = euler_data(DAMPINGS[0], 50, seed=0)
     args = dict(Ts_s=TS, force_bound_N=E_BOUND, position_bound_m=N_BOUND)
