@@ -180,7 +180,6 @@ class CLSCollectiveVectorEnv(VectorEnv):
         self._pos = np.zeros(N, dtype=np.int64)
         self._len = np.zeros(N, dtype=np.int64)
         self._blk_rng: list = [None] * N  # (env rng state, gust filter state) at block start
-        self._blk_used = np.zeros(N, dtype=np.int64)  # periods of the block already run
         self._done = np.zeros(N, dtype=bool)
         self._airborne = np.zeros(N, dtype=bool)
         self._rng = np.random.default_rng()

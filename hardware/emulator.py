@@ -466,7 +466,7 @@ def _consts_accel(p):
 @njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
 def _zoh_series(i_d, i_q, u_d, u_q, w_e, zc):
     """:func:`hardware.pmsm.zoh_dq_step_fast` on its series branch (``|y| < 0.09``), the
-    same expressions, with the constants from the parameter tuple ``k``: branch-free, so
+    same expressions, with the constants from the parameter tuple ``zc``: branch-free, so
     the lane loops vectorise."""
     z_a11, z_a22, z_s, z_m11, z_m22, z_a11a22, z_s2, z_rq, z_rd, z_inv_ld, z_inv_lq, z_psi, z_h, z_h2, z_e = (
         zc

@@ -1241,7 +1241,9 @@ def estimate_model_mismatch(
         simulation cannot reproduce: it is driven by the *measured* force, whose error
         (``<= E`` per sample) enters the simulated residual through ``theta3 F(k-2)`` and
         through the simulated second difference (a weighted mean of the force over two
-        samples, times ``theta3``), at most ``2 theta3 E`` in all.
+        samples, times ``theta3``): to leading order ``2 theta3 E`` in all. That term is
+        an estimate of the simulation's share of the error, not a proven bound, which is
+        one reason this option is off by default (``NoiseBounds.per_sample_mismatch``).
     force_bound_N : float
         E [N] of the per-sample floor (unused when ``per_sample`` is False).
     neighbours : int

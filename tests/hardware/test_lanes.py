@@ -86,6 +86,9 @@ def _check(one, lanes):
     np.testing.assert_allclose(lanes[..., S.MEAS_TQ], one[..., S.MEAS_TQ], rtol=0, atol=0.05)
     np.testing.assert_allclose(lanes[..., S.MEAS_RATE], one[..., S.MEAS_RATE], rtol=0, atol=0.02)
     np.testing.assert_allclose(lanes[..., S.TE], one[..., S.TE], rtol=0, atol=0.01)
+    # accelerometer: period-mean specific force; rounding moves it by far less than its
+    # 0.02 m/s^2 noise (measured <= 1e-11 apart from encoder-count flips upstream)
+    np.testing.assert_allclose(lanes[..., S.MEAS_ACC], one[..., S.MEAS_ACC], rtol=0, atol=0.02)
     np.testing.assert_array_equal(lanes[..., S.T], one[..., S.T])
     for slot in (S.SAT_T, S.SAT_V):
         assert np.mean(lanes[..., slot] != one[..., slot]) <= 0.01
@@ -108,6 +111,50 @@ def test_lane_kernel_matches_one_emulator_kernel(name):
 def test_lane_kernel_with_fewer_lanes(n_lanes):
     cfg, hand, cmd = CASES["moving lever"]
     one, lanes = _both(cfg, hand[:1500], cmd, n_lanes)
+    _check(one, lanes)
+
+
+def test_every_lane_keeps_its_own_commands_start_and_hand():
+    """Lanes that differ in everything a row can differ in (friction, damping, spring scale,
+    force offset, trim, move-back, start angle, hand force, noise): a command or state read
+    from the wrong lane (e.g. lane 0's) would show here, where equal lanes cannot."""
+    cfg = EmulatorConfig()
+    rng = np.random.default_rng(7)
+    s0, cmds = [], []
+    for j in range(LANES):
+        emu = EmulatorBackend(cfg, np.random.default_rng(j))
+        c = Commands(
+            friction_setting=float(rng.uniform(0, 40)),
+            damping_numerator=float(rng.uniform(0.03, 1)),
+            damping_denominator=1.0,
+            scale_percent=float(rng.uniform(0, 100)),
+            force_offset_Nm=float(rng.uniform(-3, 3)),
+            trim_rad=float(rng.uniform(-0.05, 0.05)),
+            move_back=bool(j % 2),
+        )
+        emu._load_commands(c, 0.0)
+        emu.reset(hinge_angle_rad=float(rng.uniform(-0.1, 0.1)))
+        s0.append(emu._s.copy())
+        cmds.append(emu._cmd[0].copy())
+    p, gt, gq = emu._p, emu._g_theta, emu._g_torque
+    s_one = np.array(s0)
+    s_lanes = s_one.copy()
+    cmd = np.array(cmds)
+    n = 1500
+    nf = rng.uniform(-1.0, 1.0, (n, LANES, cfg.rates.n_loop))
+    na = rng.standard_normal((n, LANES))
+    t = np.arange(n) * 1e-3
+    hand = rng.uniform(2, 20, LANES) * np.sin(2 * np.pi * rng.uniform(0.3, 3, LANES) * t[:, None])
+    one = np.empty((n, LANES, S.size))
+    lanes = np.empty_like(one)
+    for k in range(n):
+        for j in range(LANES):
+            emulator_period(s_one[j], p, gt, gq, cmd[j], hand[k, j], nf[k, j], na[k, j])
+        emulator_period_lanes(s_lanes, p, gt, gq, cmd, hand[k], nf[k], na[k])
+        one[k] = s_one
+        lanes[k] = s_lanes
+    # the lanes really are different runs
+    assert np.ptp(one[-1, :, S.TH_L]) > 1e-2
     _check(one, lanes)
 
 
