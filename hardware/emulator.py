@@ -61,6 +61,8 @@ from .pmsm import (
     zoh_constants,
     zoh_dq_step_e,
     zoh_dq_step_fast,
+    zoh_dq_step_series,
+    zoh_series_valid,
 )
 
 __all__ = [
@@ -343,7 +345,7 @@ def _quantise(x, q):
 @njit(cache=True, error_model="numpy")
 def _consts_zoh(p):
     """The ZOH constants (``pmsm.zoh_constants``, in their order) as a tuple: what
-    :func:`hardware.pmsm.zoh_dq_step_fast` and :func:`_zoh_series` read."""
+    :func:`hardware.pmsm.zoh_dq_step_fast` and :func:`hardware.pmsm.zoh_dq_step_series` read."""
     return (
         p[_P.ZC + ZC_A11],
         p[_P.ZC + ZC_A22],
@@ -461,77 +463,6 @@ def _consts_accel(p):
         p[_P.G],
         p[_P.ELEV],
     )
-
-
-@njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
-def _zoh_series(i_d, i_q, u_d, u_q, w_e, zc):
-    """:func:`hardware.pmsm.zoh_dq_step_fast` on its series branch (``|y| < 0.09``), the
-    same expressions, with the constants from the parameter tuple ``zc``: branch-free, so
-    the lane loops vectorise."""
-    z_a11, z_a22, z_s, z_m11, z_m22, z_a11a22, z_s2, z_rq, z_rd, z_inv_ld, z_inv_lq, z_psi, z_h, z_h2, z_e = (
-        zc
-    )
-    a11 = z_a11
-    a22 = z_a22
-    a12 = w_e * z_rq
-    a21 = -w_e * z_rd
-    b1 = u_d * z_inv_ld
-    b2 = (u_q - w_e * z_psi) * z_inv_lq
-    det = z_a11a22 - a12 * a21
-    disc = z_s2 - det
-    h = z_h
-    y = disc * z_h2
-    c0 = 1.0 + y * (1.0 / 2.0) * (
-        1.0
-        + y
-        * (1.0 / 12.0)
-        * (
-            1.0
-            + y
-            * (1.0 / 30.0)
-            * (1.0 + y * (1.0 / 56.0) * (1.0 + y * (1.0 / 90.0) * (1.0 + y * (1.0 / 132.0))))
-        )
-    )
-    c1 = h * (
-        1.0
-        + y
-        * (1.0 / 6.0)
-        * (
-            1.0
-            + y
-            * (1.0 / 20.0)
-            * (
-                1.0
-                + y
-                * (1.0 / 42.0)
-                * (1.0 + y * (1.0 / 72.0) * (1.0 + y * (1.0 / 110.0) * (1.0 + y * (1.0 / 156.0))))
-            )
-        )
-    )
-    e = z_e
-    E11 = e * (c0 + c1 * z_m11)
-    E12 = e * (c1 * a12)
-    E21 = e * (c1 * a21)
-    E22 = e * (c0 + c1 * z_m22)
-    g1 = (E11 - 1.0) * b1 + E12 * b2
-    g2 = E21 * b1 + (E22 - 1.0) * b2
-    inv = 1.0 / det
-    f1 = inv * (a22 * g1 - a12 * g2)
-    f2 = inv * (-a21 * g1 + a11 * g2)
-    return E11 * i_d + E12 * i_q + f1, E21 * i_d + E22 * i_q + f2
-
-
-@njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
-def _zoh_series_ok(om_d, pN, zc):
-    """Whether the ZOH step at drive speed ``om_d`` is on its series branch (``|y| < 0.09``)."""
-    z_a11, z_a22, z_s, z_m11, z_m22, z_a11a22, z_s2, z_rq, z_rd, z_inv_ld, z_inv_lq, z_psi, z_h, z_h2, z_e = (
-        zc
-    )
-    we = pN * om_d
-    a12 = we * z_rq
-    a21 = -we * z_rd
-    y = (z_s2 - (z_a11a22 - a12 * a21)) * z_h2
-    return abs(y) < 0.09
 
 
 @njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
@@ -707,7 +638,7 @@ def _substep(
     if general:
         i_d, i_q = zoh_dq_step_fast(i_d, i_q, ud_p, uq_p, w_e, zc)
     else:
-        i_d, i_q = _zoh_series(i_d, i_q, ud_p, uq_p, w_e, zc)
+        i_d, i_q = zoh_dq_step_series(i_d, i_q, ud_p, uq_p, w_e, zc)
     te = 1.5 * poles * 0.5 * (te0 + (psi + dL * i_d) * i_q)
     # --- mechanics -----------------------------------------------------------
     th_stop = q_theta_stop
@@ -1083,7 +1014,7 @@ def emulator_period_lanes(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, no
             if not backlash:
                 n_out = 0
                 for j in range(L):
-                    n_out += 0 if _zoh_series_ok(om_d[j], p_n, zc) else 1
+                    n_out += 0 if zoh_series_valid(p_n * om_d[j], zc) else 1
                 general = n_out > 0
             if general:
                 for j in range(L):

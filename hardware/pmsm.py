@@ -24,6 +24,8 @@ __all__ = [
     "zoh_dq_step_e",
     "zoh_constants",
     "zoh_dq_step_fast",
+    "zoh_dq_step_series",
+    "zoh_series_valid",
     "electromagnetic_torque",
     "dq_rhs",
 ]
@@ -124,62 +126,55 @@ def zoh_constants(R: float, L_d: float, L_q: float, psi_f: float, h: float) -> n
 
 
 @njit(cache=True, error_model="numpy", inline="always", fastmath={"contract"})
-def zoh_dq_step_fast(i_d, i_q, u_d, u_q, w_e, z):
-    """:func:`zoh_dq_step` with the speed-independent constants ``z`` precomputed
-    (:func:`zoh_constants`), one division and no transcendental function per step.
-
-    Same closed form. ``cos``/``sin`` (or ``cosh``/``sinh``) of ``q h`` come from their
-    series in ``y = disc h^2`` whenever ``|y| < 0.09`` (truncation below 1e-18, i.e. exact
-    in double precision; one current-loop step at any reachable speed is far below it),
-    for either sign of the discriminant (so unequal inductances at low speed need no
-    ``cosh``). Agrees with :func:`zoh_dq_step` to rounding (tested to 1e-12 relative).
-    """
-    a11 = z[ZC_A11]
-    a22 = z[ZC_A22]
+def _zoh_setup(u_d, u_q, w_e, z):
+    """The speed-dependent terms of the ZOH step: A's off-diagonal, b, det A, disc, y."""
     a12 = w_e * z[ZC_RQ]
     a21 = -w_e * z[ZC_RD]
     b1 = u_d * z[ZC_INV_LD]
     b2 = (u_q - w_e * z[ZC_PSI]) * z[ZC_INV_LQ]
     det = z[ZC_A11A22] - a12 * a21
     disc = z[ZC_S2] - det
-    h = z[ZC_H]
-    y = disc * z[ZC_H2]
-    if abs(y) < 0.09:
-        c0 = 1.0 + y * (1.0 / 2.0) * (
+    return a12, a21, b1, b2, det, disc, disc * z[ZC_H2]
+
+
+@njit(cache=True, error_model="numpy", inline="always", fastmath={"contract"})
+def _zoh_series_c(y, h):
+    """cos(q h) and sin(q h)/q (or cosh, sinh/q) from their series in y = disc h^2."""
+    c0 = 1.0 + y * (1.0 / 2.0) * (
+        1.0
+        + y
+        * (1.0 / 12.0)
+        * (
             1.0
             + y
-            * (1.0 / 12.0)
+            * (1.0 / 30.0)
+            * (1.0 + y * (1.0 / 56.0) * (1.0 + y * (1.0 / 90.0) * (1.0 + y * (1.0 / 132.0))))
+        )
+    )
+    c1 = h * (
+        1.0
+        + y
+        * (1.0 / 6.0)
+        * (
+            1.0
+            + y
+            * (1.0 / 20.0)
             * (
                 1.0
                 + y
-                * (1.0 / 30.0)
-                * (1.0 + y * (1.0 / 56.0) * (1.0 + y * (1.0 / 90.0) * (1.0 + y * (1.0 / 132.0))))
+                * (1.0 / 42.0)
+                * (1.0 + y * (1.0 / 72.0) * (1.0 + y * (1.0 / 110.0) * (1.0 + y * (1.0 / 156.0))))
             )
         )
-        c1 = h * (
-            1.0
-            + y
-            * (1.0 / 6.0)
-            * (
-                1.0
-                + y
-                * (1.0 / 20.0)
-                * (
-                    1.0
-                    + y
-                    * (1.0 / 42.0)
-                    * (1.0 + y * (1.0 / 72.0) * (1.0 + y * (1.0 / 110.0) * (1.0 + y * (1.0 / 156.0))))
-                )
-            )
-        )
-    elif disc < 0.0:
-        q = math.sqrt(-disc)
-        c0 = math.cos(q * h)
-        c1 = math.sin(q * h) / q
-    else:
-        q = math.sqrt(disc)
-        c0 = math.cosh(q * h)
-        c1 = math.sinh(q * h) / q
+    )
+    return c0, c1
+
+
+@njit(cache=True, error_model="numpy", inline="always", fastmath={"contract"})
+def _zoh_apply(i_d, i_q, a12, a21, b1, b2, det, c0, c1, z):
+    """E = exp(A h) from c0, c1 and the forced response A^-1 (E - I) b, applied to i."""
+    a11 = z[ZC_A11]
+    a22 = z[ZC_A22]
     e = z[ZC_E]
     E11 = e * (c0 + c1 * z[ZC_M11])
     E12 = e * (c1 * a12)
@@ -191,6 +186,47 @@ def zoh_dq_step_fast(i_d, i_q, u_d, u_q, w_e, z):
     f1 = inv * (a22 * g1 - a12 * g2)
     f2 = inv * (-a21 * g1 + a11 * g2)
     return E11 * i_d + E12 * i_q + f1, E21 * i_d + E22 * i_q + f2
+
+
+@njit(cache=True, error_model="numpy", inline="always", fastmath={"contract"})
+def zoh_dq_step_fast(i_d, i_q, u_d, u_q, w_e, z):
+    """:func:`zoh_dq_step` with the speed-independent constants ``z`` precomputed
+    (:func:`zoh_constants`), one division and no transcendental function per step.
+
+    Same closed form. ``cos``/``sin`` (or ``cosh``/``sinh``) of ``q h`` come from their
+    series in ``y = disc h^2`` whenever ``|y| < 0.09`` (truncation below 1e-18, i.e. exact
+    in double precision; one current-loop step at any reachable speed is far below it),
+    for either sign of the discriminant (so unequal inductances at low speed need no
+    ``cosh``). Agrees with :func:`zoh_dq_step` to rounding (tested to 1e-12 relative).
+    """
+    a12, a21, b1, b2, det, disc, y = _zoh_setup(u_d, u_q, w_e, z)
+    h = z[ZC_H]
+    if abs(y) < 0.09:
+        c0, c1 = _zoh_series_c(y, h)
+    elif disc < 0.0:
+        q = math.sqrt(-disc)
+        c0 = math.cos(q * h)
+        c1 = math.sin(q * h) / q
+    else:
+        q = math.sqrt(disc)
+        c0 = math.cosh(q * h)
+        c1 = math.sinh(q * h) / q
+    return _zoh_apply(i_d, i_q, a12, a21, b1, b2, det, c0, c1, z)
+
+
+@njit(cache=True, error_model="numpy", inline="always", fastmath={"contract"})
+def zoh_dq_step_series(i_d, i_q, u_d, u_q, w_e, z):
+    """:func:`zoh_dq_step_fast` on its series branch only (valid while ``|y| < 0.09``,
+    :func:`zoh_series_valid`): branch-free, so loops over many motors vectorise."""
+    a12, a21, b1, b2, det, _, y = _zoh_setup(u_d, u_q, w_e, z)
+    c0, c1 = _zoh_series_c(y, z[ZC_H])
+    return _zoh_apply(i_d, i_q, a12, a21, b1, b2, det, c0, c1, z)
+
+
+@njit(cache=True, error_model="numpy", inline="always", fastmath={"contract"})
+def zoh_series_valid(w_e, z):
+    """Whether the ZOH step at electrical speed ``w_e`` is on its series branch."""
+    return abs(_zoh_setup(0.0, 0.0, w_e, z)[6]) < 0.09
 
 
 @njit(cache=True, error_model="numpy")
