@@ -15,10 +15,10 @@ tolerances are in sensor counts and stay far below the physical specifications:
   the voltage limit, the end stops and the backlash variant.
 """
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
+from kernel_cases import cases
+from kernel_cases import hand as kernel_hand
 
 from hardware.backend import Commands
 from hardware.emulator import EmulatorBackend, P, S, emulator_run, emulator_run_reference
@@ -45,29 +45,7 @@ def _both(cfg, hand, commands, seed=0, theta0=0.01):
     return outs
 
 
-def _hand(n, amp=6.0):
-    t = np.arange(n) * 1e-3
-    return amp * np.sin(2 * np.pi * 1.3 * t) + 4.0 * np.sign(np.sin(2 * np.pi * 0.4 * t))
-
-
-CASES = {
-    "moving lever": (EmulatorConfig(), _hand(5000), Commands(damping_numerator=0.1, damping_denominator=1.0)),
-    "noise off": (
-        replace(EmulatorConfig(), sensor_noise=False),
-        _hand(3000),
-        Commands(damping_numerator=0.2, damping_denominator=1.0, friction_setting=20.0),
-    ),
-    "end stops and torque limit": (
-        EmulatorConfig(),
-        np.r_[np.full(1500, 120.0), np.full(1500, -120.0)],
-        Commands(damping_numerator=0.033, damping_denominator=1.0, scale_percent=0.0),
-    ),
-    "voltage limit": (
-        replace(EmulatorConfig(), pmsm=replace(EmulatorConfig().pmsm, u_dc_V=7.0)),
-        _hand(3000, amp=30.0),
-        Commands(damping_numerator=0.033, damping_denominator=1.0),
-    ),
-}
+CASES = cases(5000, 3000)
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -91,9 +69,7 @@ def test_fast_kernel_matches_reference_kernel(name):
 
 
 def test_fast_kernel_with_backlash_matches_reference():
-    cfg = EmulatorConfig()
-    cfg = replace(cfg, lever=replace(cfg.lever, backlash_mm=0.2))
-    fast, ref = _both(cfg, _hand(3000), Commands(damping_numerator=0.1, damping_denominator=1.0))
+    fast, ref = _both(*cases(3000, 3000, backlash=True)["backlash"])
     np.testing.assert_allclose(fast["TH_L"], ref["TH_L"], rtol=0, atol=1e-6)
     np.testing.assert_allclose(fast["MEAS_TQ"], ref["MEAS_TQ"], rtol=0, atol=0.05)
 
@@ -116,7 +92,7 @@ def test_all_paths_run_the_fast_kernel():
     a = EmulatorBackend(cfg, np.random.default_rng(3))
     b = EmulatorBackend(cfg, np.random.default_rng(3))
     cmd = Commands(damping_numerator=0.1, damping_denominator=1.0)
-    hand = _hand(200)
+    hand = kernel_hand(200)
     nf, na = b.take_noise(200)
     idx = np.array([S.TH_L, S.MEAS_TQ], dtype=np.int64)
     out = np.empty((200, 2))

@@ -18,40 +18,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from kernel_cases import cases
 
 from hardware.backend import Commands
 from hardware.emulator import LANES, EmulatorBackend, P, S, emulator_period, emulator_period_lanes
 from hardware.params import EmulatorConfig
 
-
-def _hand(n, amp=6.0):
-    t = np.arange(n) * 1e-3
-    return amp * np.sin(2 * np.pi * 1.3 * t) + 4.0 * np.sign(np.sin(2 * np.pi * 0.4 * t))
-
-
-CASES = {
-    "moving lever": (EmulatorConfig(), _hand(3000), Commands(damping_numerator=0.1, damping_denominator=1.0)),
-    "noise off": (
-        replace(EmulatorConfig(), sensor_noise=False),
-        _hand(2000),
-        Commands(damping_numerator=0.2, damping_denominator=1.0, friction_setting=20.0),
-    ),
-    "end stops and torque limit": (
-        EmulatorConfig(),
-        np.r_[np.full(1000, 120.0), np.full(1000, -120.0)],
-        Commands(damping_numerator=0.033, damping_denominator=1.0, scale_percent=0.0),
-    ),
-    "voltage limit": (
-        replace(EmulatorConfig(), pmsm=replace(EmulatorConfig().pmsm, u_dc_V=7.0)),
-        _hand(2000, amp=30.0),
-        Commands(damping_numerator=0.033, damping_denominator=1.0),
-    ),
-    "backlash": (
-        replace(EmulatorConfig(), lever=replace(EmulatorConfig().lever, backlash_mm=0.2)),
-        _hand(2000),
-        Commands(damping_numerator=0.1, damping_denominator=1.0),
-    ),
-}
+CASES = cases(3000, 2000, backlash=True)
 
 
 def _both(cfg, hand, commands, n_lanes, seed=0):
