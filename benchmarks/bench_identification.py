@@ -1,5 +1,8 @@
 """Timing of the set-membership PUIs (issue 6 targets: 1,000 samples < 10 s, 5,000 windowed < 30 s).
 
+The 1,000-sample PUI runs with the default refinement, so the time covers PUIs certified
+within 1 % of the exact ones (``relaxation_gap``).
+
 Standard data set: m = 100 kg, k = 170 N/m, c = 146.4 N s/m (damping setting 0.1),
 Ts = 10 ms, band-limited force (0.1-2 Hz, 20 N peak) through the Euler model (3), position
 quantised to 10 um, force +-0.05 N uniform noise and 0.01 N quantisation; bounds 1.5x the
@@ -49,6 +52,8 @@ def test_pui_1000_samples(benchmark):
     x, f = standard_data(1000)
     res = benchmark.pedantic(set_membership_pui, args=(x, f, TS, E, N), rounds=1, iterations=1)
     _check(res)
+    # default options certify the PUIs of m, c, k within 1 % of the exact ones, in this time
+    assert max(res.relaxation_gap.values()) <= 0.01, res.relaxation_gap
     if benchmark.enabled:
         assert res.elapsed_s < 10.0
 

@@ -47,6 +47,15 @@ programme solved with HiGHS (``scipy.optimize.linprog(method="highs")``):
   more than ``rel_tol``. Every box produced contains the whole feasible set, so the result
   is an outer bound of the exact PUI.
 
+* **Refinement with a certificate.** Each end of the PUIs of ``m (p3), c, k`` is refined by
+  a best-first branch and bound that bisects ``p1`` (then ``p2``) on the OBBT box. Every
+  leaf that comes to the top also yields an *achieved* value: the exact problem at fixed
+  ``(p1, p2)`` is an LP, so a feasible parameter point near the relaxation's optimum gives
+  a value the exact PUI must contain. The search stops when bound and achieved value are
+  within ``refine_tol`` (0.5 %) of the PUI width: the exact PUI then lies between the inner
+  (achieved) and the outer (reported) interval, and ``SetMembershipResult.relaxation_gap``
+  states how close the reported width is to the exact one (within 1 % by default).
+
 * **Scaling.** Every variable is mapped to ``[-1, 1]`` on its current box, every constraint
   row is divided by its largest coefficient and the cost vector is normalised. Without this
   HiGHS' absolute dual tolerance (1e-7) is larger than the reduced costs of the physical
@@ -96,6 +105,11 @@ __all__ = [
     "theta_from_p",
     "theta_least_squares",
 ]
+
+REFINE_TOL: float = 0.005
+"""Default ``refine_tol`` of :func:`set_membership_pui`: each PUI end of ``m, c, k`` is refined
+until it is within 0.5 % of the PUI's width of an achieved (feasible) value, so the reported
+PUIs are within 1 % of the exact ones (the issue-6 requirement)."""
 
 FRAGILE_RATIO: float = 1.5
 """Chosen bounds below ``FRAGILE_RATIO * s*`` are reported as ``"fragile"``.
@@ -296,6 +310,18 @@ class _Problem:
     def n(self) -> int:
         return self.x.size
 
+    def shrunk(self, fraction: float) -> _Problem:
+        """The same data with E, N and D ``fraction`` smaller (cached; ``0`` is ``self``)."""
+        if fraction == 0.0:
+            return self
+        cache = self.__dict__.setdefault("_shrunk", {})
+        if fraction not in cache:
+            k = 1.0 - fraction
+            cache[fraction] = _Problem(
+                self.x, self.f, k * self.E, k * self.N, k * np.asarray(self.D), self.Ts
+            )
+        return cache[fraction]
+
     def build(self, box: np.ndarray) -> _ScaledLP:
         """McCormick relaxation of (6) on ``box`` = bounds of ``(p1, p2, p3)``.
 
@@ -320,11 +346,19 @@ class _Problem:
         ``E p3 + D >= 1e-8 m``; the PUIs agree to 1e-5 relative), while the rows halve.
         This leaves an LP in ``N_s + 3`` variables with ``4 (N_s - 2)`` rows of at most
         six non-zeros, about 1.7 times faster than the McCormick form.
+
+        A box with ``p1`` and ``p2`` fixed (``lo == hi``) gives the *exact* problem at those
+        values (both relaxations are exact when one factor is a point): an LP in
+        ``(p3, eta)`` whose solutions are feasible parameters. The refinement uses it for
+        achieved values (inner bounds of the PUIs).
         """
         n, N, E, D = self.n, self.N, self.E, self.D
         m = n - 2
         k = np.arange(2, n)
         lC, hC = _envelope_forms(box[0, 0], box[0, 1], 2.0 * N)
+        if box[0, 1] == box[0, 0]:
+            # p1 fixed: both forms of each side are the exact product p1 delta (one suffices)
+            lC, hC = lC[:1], hC[:1]
         # p2 eta(k-2) = p2_mid eta(k-2) + (p2 - p2_mid) eta(k-2), the last term in
         # [-half2 N, half2 N]: one lower and one upper form instead of McCormick's two each
         mid2, half2 = 0.5 * (box[1, 0] + box[1, 1]), 0.5 * (box[1, 1] - box[1, 0])
@@ -508,43 +542,213 @@ def _extremes(
     return [fu.result() for fu in futures]
 
 
-def _refined_extreme(
-    prob: _Problem, box: np.ndarray, objective: str, sense: int, levels: int
-) -> tuple[float, np.ndarray]:
-    """Relaxation bound refined by bisecting the ``p1`` interval (bound-only branch and bound).
+def _value_at(objective: str, p: np.ndarray, Ts: float) -> float:
+    """The objective at a parameter point ``p = (p1, p2, p3)``."""
+    return {
+        "p1": p[0],
+        "p2": p[1],
+        "p3": p[2],
+        "q": p[0] - p[1],
+        "damping": Ts * p[0] / p[2],
+        "stiffness": p[1] / p[2],
+    }[objective]
 
-    The McCormick gap of ``p1 delta`` is proportional to the width of the ``p1`` interval
-    (that of ``p2 eta`` is ~100x smaller, ``p2`` being known to a far smaller absolute
-    width), so the relaxation is essentially one-dimensionally nonconvex. The node with the
-    best bound is bisected in ``p1`` until it is ``2**levels`` times narrower than the box;
-    pieces whose relaxation is infeasible contain no feasible point and are dropped. The
-    best bound over the leaves (which cover the box) is a valid bound, with the McCormick
-    gap of the box divided by about ``2**levels``.
+
+def _exact_at(
+    prob: _Problem, box: np.ndarray, p12, objective: str, sense: int
+) -> tuple[float, np.ndarray] | None:
+    """Best value of the objective over the exact set at fixed ``(p1, p2)``, or None if empty.
+
+    With ``p1, p2`` fixed the problem is exact and linear in ``(p3, eta)`` (``build`` on a box
+    that is a point in ``p1, p2``), and every objective is monotone in ``p3``: the best ``p3``
+    of that LP is a feasible point, its value an inner bound of the PUI.
     """
-    lp = prob.build(box)
-    v, p = _objective_extreme(prob, lp, objective, sense)
-    w_min = (box[0, 1] - box[0, 0]) / 2**levels
-    heap = [(sense * v, 0, box, p)]
-    count = 1
-    while heap:
-        key, _, node, p_node = heap[0]
-        if node[0, 1] - node[0, 0] <= w_min * (1 + 1e-9):
-            return sense * key, p_node
-        heapq.heappop(heap)
-        mid = 0.5 * (node[0, 0] + node[0, 1])
-        for lo, hi in ((node[0, 0], mid), (mid, node[0, 1])):
-            child = node.copy()
-            child[0] = (lo, hi)
-            try:
-                cv, cp = _objective_extreme(prob, prob.build(child), objective, sense)
-            except _Infeasible:
+    pt = box.copy()
+    pt[0] = p12[0]
+    pt[1] = p12[1]
+    # direction of p3 that improves the objective (c = Ts p1/p3 and k = p2/p3 fall with p3
+    # when p1, p2 > 0); q, p1, p2 do not depend on p3: any feasible p3 will do
+    if objective == "p3":
+        d = sense
+    elif objective in ("damping", "stiffness"):
+        num = p12[0] if objective == "damping" else p12[1]
+        d = -sense if num > 0 else sense
+    else:
+        d = 1
+    try:
+        _, r = _linear_extreme(prob, prob.build(pt), np.array([0.0, 0.0, 1.0]), d)
+    except _Infeasible:
+        return None
+    return float(_value_at(objective, r, prob.Ts)), r
+
+
+def _fixed_p1(
+    prob: _Problem, box: np.ndarray, p1: float, p2: float | None, objective: str, sense: int
+) -> tuple[float, np.ndarray] | None:
+    """A feasible point with ``p1`` fixed, near the best one for the objective, or None.
+
+    With ``p1`` fixed the only nonconvex term left is ``p2 eta``, relaxed by its interval
+    form with a gap of (width of ``p2``) x N per equation. The relaxation is solved on
+    ``p2 +- 1/16`` of the box's ``p2`` range (``p2`` None: first the best ``p2`` over the whole
+    range), where the gap is small, and with every bound ``_ACHIEVED_SHRINK`` smaller, so
+    that its optimum lies strictly inside the exact set (at the optimum the relaxation uses
+    its slack, which would put the point outside by a hair); :func:`_exact_at` at the
+    resulting ``(p1, p2)`` then gives the feasible point.
+    """
+    pt = box.copy()
+    pt[0] = p1
+    try:
+        if p2 is None:
+            p2 = _objective_extreme(prob, prob.build(pt), objective, sense)[1][1]
+        h = (box[1, 1] - box[1, 0]) / 16.0
+        pt[1] = (max(box[1, 0], p2 - h), min(box[1, 1], p2 + h))
+        _, q = _objective_extreme(prob, prob.shrunk(_ACHIEVED_SHRINK).build(pt), objective, sense)
+    except _Infeasible:
+        return None
+    return _exact_at(prob, box, (p1, q[1]), objective, sense)
+
+
+#: relative shrink of E, N, D for the achieved points (their relaxation slack is ~1e-4)
+_ACHIEVED_SHRINK = 5e-4
+
+
+def _achieved(
+    prob: _Problem,
+    box: np.ndarray,
+    p: np.ndarray,
+    objective: str,
+    sense: int,
+    p_known: np.ndarray | None = None,
+) -> tuple[float, np.ndarray] | None:
+    """An achieved value of the objective near the relaxation's optimum ``p`` on ``box``.
+
+    First :func:`_fixed_p1` at the optimum's ``(p1, p2)``, then at its ``p1`` alone. The
+    relaxed optimum may lie outside the exact set in ``p1`` too (that is the relaxation
+    gap); then points on the segment towards a known feasible point ``p_known`` (1/16 and
+    1/4 of the way) are tried, or, without one, ``p1`` is moved towards the middle of its
+    interval (1 % and 10 % of the distance: optima on the edge of the OBBT range of ``p1``
+    can have an empty slice). Returns ``(value, p)``, or None when no point was found
+    feasible.
+    """
+    for p2 in (p[1], None):
+        a = _fixed_p1(prob, box, p[0], p2, objective, sense)
+        if a is not None:
+            return a
+    if p_known is not None:
+        for t in (1.0 / 16.0, 0.25):
+            a = _exact_at(prob, box, p[:2] + t * (p_known[:2] - p[:2]), objective, sense)
+            if a is not None:
+                return a
+        return None
+    mid1 = 0.5 * (box[0, 0] + box[0, 1])
+    for tau in (1e-2, 1e-1):
+        a = _fixed_p1(prob, box, p[0] + tau * (mid1 - p[0]), None, objective, sense)
+        if a is not None:
+            return a
+    return None
+
+
+@dataclass
+class _Bound:
+    """State of one PUI end: the relaxation's bound, its optimal point, an achieved value."""
+
+    bound: float
+    p: np.ndarray
+    achieved: float  # NaN until a feasible point is found
+    p_achieved: np.ndarray | None = None
+
+
+def _root_bound(prob: _Problem, box: np.ndarray, objective: str, sense: int) -> _Bound:
+    """The plain relaxation's bound on ``box`` and an achieved value near its optimum.
+
+    ``q = p1 - p2`` (the ``theta2`` PUI) gets no achieved value: its extremes lie on the
+    edges of the OBBT box of ``p1``, which are themselves outer bounds.
+    """
+    v, p = _objective_extreme(prob, prob.build(box), objective, sense)
+    if objective == "q":
+        return _Bound(v, p, np.nan)
+    a = _achieved(prob, box, p, objective, sense)
+    return _Bound(v, p, np.nan) if a is None else _Bound(v, p, *a)
+
+
+class _EndSearch:
+    """Branch and bound over ``(p1, p2)`` for one end of a PUI, resumable with a new tolerance.
+
+    The relaxation gap per equation is ``w1 N`` for ``p1 delta`` (McCormick on
+    ``delta in [-2N, 2N]``) and ``w2 N`` for the interval form of ``p2 eta``, with ``w1, w2``
+    the widths of the leaf's ``p1, p2`` intervals; ``p2`` is known to a far smaller absolute
+    width than ``p1`` (5-100x), so ``p1`` is split first and ``p2`` once its width is the
+    larger. Best-first: the leaf with the best bound is bisected; leaves whose relaxation is infeasible
+    contain no feasible point and are dropped, leaves whose bound is no better than the best
+    achieved value cannot contain a better point and are dropped too. The best bound over the
+    remaining leaves (which cover the rest of the box) is a valid bound. A leaf that comes to
+    the top gets an achieved value near its relaxation optimum (:func:`_achieved`);
+    :meth:`run` stops when bound and best achieved value are within ``tol_abs`` (the exact
+    optimum lies between them) or when both widths of the best leaf are ``2**levels`` times
+    smaller than the box's ``p1`` width (then ``exhausted``).
+    """
+
+    def __init__(
+        self, prob: _Problem, box: np.ndarray, objective: str, sense: int, levels: int, root: _Bound
+    ):
+        self.prob, self.objective, self.sense = prob, objective, sense
+        self.root = root
+        self.best = sense * root.achieved if np.isfinite(root.achieved) else np.inf
+        self.p_best = root.p_achieved
+        self.w_min = (box[0, 1] - box[0, 0]) / 2**levels
+        # leaves: (bound, tie-break, box, relaxed optimum, achieved value computed)
+        self.heap = [(sense * root.bound, 0, box, root.p, True)]
+        self.count = 1
+        self.exhausted = False
+
+    def gap(self) -> float:
+        """Best achieved value minus the bound (>= 0; inf without an achieved value)."""
+        return self.best - self.heap[0][0] if self.heap else 0.0
+
+    def run(self, tol_abs: float) -> _EndSearch:
+        prob, objective, s, heap = self.prob, self.objective, self.sense, self.heap
+        while heap:
+            key, cnt, node, p_node, done = heap[0]
+            if self.best - key <= tol_abs:
+                break
+            w = node[:2, 1] - node[:2, 0]
+            if w.max() <= self.w_min * (1 + 1e-9):
+                self.exhausted = True
+                break
+            if not done:  # achieved values only for leaves that come to the top
+                a = _achieved(prob, node, p_node, objective, s, self.p_best)
+                if a is not None and s * a[0] < self.best:
+                    self.best, self.p_best = s * a[0], a[1]
+                heapq.heapreplace(heap, (key, cnt, node, p_node, True))
                 continue
-            # a child bound can never be worse than its parent's (it is a subset)
-            heapq.heappush(heap, (max(sense * cv, key), count, child, cp))
-            count += 1
-    raise _Infeasible(
-        "HiGHS proved every piece of the bisected McCormick relaxation infeasible (linprog status 2)"
-    )
+            heapq.heappop(heap)
+            j = 0 if w[0] >= w[1] else 1
+            mid = 0.5 * (node[j, 0] + node[j, 1])
+            for lo, hi in ((node[j, 0], mid), (mid, node[j, 1])):
+                child = node.copy()
+                child[j] = (lo, hi)
+                try:
+                    cv, cp = _objective_extreme(prob, prob.build(child), objective, s)
+                except _Infeasible:
+                    continue
+                # a child bound can never be worse than its parent's (it is a subset)
+                ck = max(s * cv, key)
+                if ck < self.best:  # else no point of the child beats the achieved value
+                    heapq.heappush(heap, (ck, self.count, child, cp, False))
+                    self.count += 1
+        if not heap and not np.isfinite(self.best):
+            raise _Infeasible(
+                "HiGHS proved every piece of the bisected McCormick relaxation infeasible (linprog status 2)"
+            )
+        return self
+
+    def result(self) -> _Bound:
+        s, heap = self.sense, self.heap
+        if heap and heap[0][0] < self.best:
+            key, p_b = heap[0][0], heap[0][3]
+        else:  # no leaf can beat the best achieved value: that is the optimum
+            key, p_b = self.best, self.root.p
+        return _Bound(s * key, p_b, s * self.best if np.isfinite(self.best) else np.nan, self.p_best)
 
 
 def _check_box(box: np.ndarray) -> np.ndarray:
@@ -727,6 +931,12 @@ class SetMembershipResult:
         Samples, OBBT sweeps, LPs solved, initial-box enlargements.
     elapsed_s : float
         Wall-clock time.
+    mass_inner_kg, damping_inner_N_s_per_m, stiffness_inner_N_per_m : ndarray (2,)
+        Inner bounds: the least and greatest values of ``m, c, k`` *achieved* by feasible
+        parameter points the refinement found (exact LPs at fixed ``p1, p2``). The exact PUI
+        contains them, so ``relaxation_gap`` certifies how close the reported PUIs are to
+        exact. NaN where none was found, for empty sets and for windowed results (a point
+        feasible for one window need not be for the record).
     """
 
     theta_pui: np.ndarray
@@ -750,6 +960,27 @@ class SetMembershipResult:
     n_lp: int
     n_box_expansions: int
     elapsed_s: float
+    mass_inner_kg: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    damping_inner_N_s_per_m: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    stiffness_inner_N_per_m: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+
+    @property
+    def relaxation_gap(self) -> dict[str, float]:
+        """Certified closeness to the exact PUIs: ``outer width / inner width - 1`` of m, c, k.
+
+        The exact PUI contains the inner interval (achieved feasible values) and lies in the
+        outer one (the reported PUI), so the reported width exceeds the exact width by at most
+        this fraction. NaN where no feasible point was found (or for windowed results).
+        """
+        out = {}
+        for name, outer, inner in (
+            ("mass", self.mass_pui_kg, self.mass_inner_kg),
+            ("damping", self.damping_pui_N_s_per_m, self.damping_inner_N_s_per_m),
+            ("stiffness", self.stiffness_pui_N_per_m, self.stiffness_inner_N_per_m),
+        ):
+            w_in = inner[1] - inner[0]
+            out[name] = float((outer[1] - outer[0]) / w_in - 1.0) if w_in > 0 else float("nan")
+        return out
 
     @property
     def damping_pui_N_s_per_mm(self) -> np.ndarray:
@@ -840,7 +1071,8 @@ def set_membership_pui(
     fragile_ratio: float = FRAGILE_RATIO,
     max_box_expansions: int = 6,
     n_threads: int = 2,
-    refine_levels: int = 0,
+    refine_levels: int = 8,
+    refine_tol: float = REFINE_TOL,
 ) -> SetMembershipResult:
     """PUIs of the Euler model (3)-(4) from bounded-noise data (paper eqs. (5)-(7)).
 
@@ -878,12 +1110,16 @@ def set_membership_pui(
     n_threads : int
         Threads for independent LPs (min and max on the same polytope); 1 for serial.
     refine_levels : int
-        Bisection depth in ``p1`` for the bounds of ``theta2, p3, m, c, k`` (see
-        ``_refined_extreme``): the McCormick gap is divided by about ``2**refine_levels``
-        at a cost of about ``2 refine_levels`` LPs per bound. Default 0: the plain OBBT
-        relaxation (meets the timing targets). On 300-sample records the plain relaxation
-        was 0-8 % wider than the exact PUI for ``m, c, k`` (``p1``: < 0.2 %); 5 levels
-        brought every bound within 1 % (see the branch-and-bound test).
+        Maximum bisection depth in ``p1`` for the bounds of ``theta2, p3, m, c, k`` (see
+        ``_EndSearch``); 0 for the plain OBBT relaxation (no refinement; the achieved
+        values are still computed).
+    refine_tol : float
+        Stop refining an end of a PUI once its bound and its best achieved (feasible) value
+        are within ``refine_tol`` times the PUI's inner width (from the unrefined bounds).
+        The exact PUI lies between the inner (achieved) and the outer (reported) interval,
+        so the reported width is within ``2 refine_tol`` of the exact one whenever every end
+        converged (``relaxation_gap`` says how close it is). Default ``REFINE_TOL``: 1 %.
+        0 bisects to ``refine_levels`` regardless.
 
     Returns
     -------
@@ -896,12 +1132,19 @@ def set_membership_pui(
     _check_bounds(E, N, mismatch_bound_m)
     D = _mismatch_array(mismatch_bound_m, x.size)
     D_max = float(np.max(D))
-    if max_iterations < 1 or rel_tol <= 0 or fragile_ratio < 1 or n_threads < 1 or refine_levels < 0:
+    if (
+        max_iterations < 1
+        or rel_tol <= 0
+        or fragile_ratio < 1
+        or n_threads < 1
+        or refine_levels < 0
+        or not (0 <= refine_tol < 1)
+    ):
         raise ValueError(
             "need max_iterations >= 1, rel_tol > 0, fragile_ratio >= 1, "
-            "n_threads >= 1 and refine_levels >= 0; got "
+            "n_threads >= 1, refine_levels >= 0 and 0 <= refine_tol < 1; got "
             f"{max_iterations}, {rel_tol}, {fragile_ratio}, {n_threads}, "
-            f"{refine_levels}"
+            f"{refine_levels}, {refine_tol}"
         )
     prob = _Problem(x, f, E, N, D, Ts_s)
     p_ls, theta_ls = theta_least_squares(x, f, Ts_s)
@@ -926,12 +1169,7 @@ def set_membership_pui(
             try:
                 box, it = _obbt(prob, box0, max_iterations, rel_tol, pool)
                 iterations += it
-                jobs = [(o, s) for o in ("q", "p3", "damping", "stiffness") for s in (1, -1)]
-                if pool is None:
-                    sols = [_refined_extreme(prob, box, o, s, refine_levels) for o, s in jobs]
-                else:
-                    futs = [pool.submit(_refined_extreme, prob, box, o, s, refine_levels) for o, s in jobs]
-                    sols = [fu.result() for fu in futs]
+                sols = _pui_bounds(prob, box, refine_levels, refine_tol, pool)
             except _Infeasible as exc:
                 msg = (
                     f"{exc}. The relaxation contains every feasible parameter of the search "
@@ -949,7 +1187,7 @@ def set_membership_pui(
                     elapsed_s=time.perf_counter() - t0,
                     **common,
                 )
-            p3_lo, p3_hi = sols[2][0], sols[3][0]
+            p3_lo, p3_hi = sols[2].bound, sols[3].bound
             if box_is_outer_bound or expansions >= max_box_expansions:
                 break
             # a bound on the edge of the starting box: the box may have cut the set
@@ -965,13 +1203,19 @@ def set_membership_pui(
             box0[touch_lo, 0] -= w0[touch_lo]
             if box0[2, 0] <= 0:
                 box0[2, 0] = 0.1 * p3_lo if p3_lo > 0 else 1e-3 * box0[2, 1]
-        q_lo, q_hi = sols[0][0], sols[1][0]
-        damping = np.array([sols[4][0], sols[5][0]])
-        stiffness = np.array([sols[6][0], sols[7][0]])
+        q_lo, q_hi = sols[0].bound, sols[1].bound
+        damping = np.array([sols[4].bound, sols[5].bound])
+        stiffness = np.array([sols[6].bound, sols[7].bound])
+        p3_in = np.array([sols[2].achieved, sols[3].achieved])
+        inner = dict(
+            mass_inner_kg=np.array([Ts_s**2 / p3_in[1], Ts_s**2 / p3_in[0]]),
+            damping_inner_N_s_per_m=np.array([sols[4].achieved, sols[5].achieved]),
+            stiffness_inner_N_per_m=np.array([sols[6].achieved, sols[7].achieved]),
+        )
         p_pui = np.array([box[0], box[1], [p3_lo, p3_hi]])
         theta_pui = np.array([[-2.0 + box[0, 0], -2.0 + box[0, 1]], [1.0 - q_hi, 1.0 - q_lo], [p3_lo, p3_hi]])
         mass = np.array([Ts_s**2 / p3_hi, Ts_s**2 / p3_lo])
-        p_central = np.mean([sp_[1] for sp_ in sols], axis=0)
+        p_central = np.mean([b.p for b in sols], axis=0)
     finally:
         if pool is not None:
             pool.shutdown()
@@ -1006,8 +1250,53 @@ def set_membership_pui(
         n_lp=prob.n_lp,
         n_box_expansions=expansions,
         elapsed_s=time.perf_counter() - t0,
+        **inner,
         **common,
     )
+
+
+def _pui_bounds(
+    prob: _Problem,
+    box: np.ndarray,
+    levels: int,
+    tol: float,
+    pool: ThreadPoolExecutor | None,
+) -> list[_Bound]:
+    """Both ends of the PUIs of ``q, p3, c, k`` on the OBBT box, refined to ``tol``.
+
+    First the plain relaxation's bound and an achieved value for every end. Then every end
+    of ``p3, c, k`` is refined until its gap is at most ``tol`` times the PUI's inner width
+    (achieved max minus achieved min), in rounds: the inner width only grows as achieved
+    values improve, so each round's tolerance is valid for the final width, and an end
+    without an achieved value yet (inner width unknown: the outer one is used) is taken up
+    again in the next round. At most four rounds; an end stops early when its bisection
+    depth reaches ``levels``.
+    """
+    jobs = [(o, s) for o in ("q", "p3", "damping", "stiffness") for s in (1, -1)]
+
+    def run(fn, args_list):
+        if pool is None:
+            return [fn(*a) for a in args_list]
+        futs = [pool.submit(fn, *a) for a in args_list]
+        return [fu.result() for fu in futs]
+
+    roots = run(_root_bound, [(prob, box, o, s) for o, s in jobs])
+    if levels == 0:
+        return roots
+    searches = {i: _EndSearch(prob, box, o, s, levels, roots[i]) for i, (o, s) in enumerate(jobs) if o != "q"}
+    for _ in range(4):
+        todo = []
+        for i, se in searches.items():
+            lo, hi = searches[i - i % 2], searches[i - i % 2 + 1]
+            width = (-hi.best) - lo.best  # achieved max - achieved min
+            if not (np.isfinite(width) and width > 0):
+                width = hi.root.bound - lo.root.bound
+            if se.gap() > tol * width and not se.exhausted:
+                todo.append((se, tol * width))
+        if not todo:
+            break
+        run(_EndSearch.run, todo)
+    return roots[:2] + [searches[i].result() for i in sorted(searches)]
 
 
 def set_membership_pui_windowed(

@@ -24,6 +24,7 @@ import scipy.sparse as sp
 from scipy import signal
 from scipy.optimize import linprog
 
+import cls_env.identification.set_membership as sm
 from cls_env.identification import (
     decimate_samples,
     estimate_model_mismatch,
@@ -35,6 +36,7 @@ from cls_env.identification import (
     theta_from_p,
     theta_least_squares,
 )
+from cls_env.identification.set_membership import REFINE_TOL
 
 TS = 0.01
 MASS = 100.0
@@ -201,8 +203,8 @@ def branch_and_bound(x, f, E, N, root_box, objective, sense, p_inside, tol, max_
 def test_lp_pui_matches_exact_branch_and_bound_within_one_percent(c):
     x, f = euler_data(c, 300, seed=11)
     E, N = 1.5 * E_BOUND, 1.5 * N_BOUND
-    # p1 bisection refinement of the McCormick bounds (library option), see its docstring
-    res = set_membership_pui(x, f, TS, E, N, refine_levels=5)
+    # default options: p1 bisection until each end is certified within 0.5 % of the width
+    res = set_membership_pui(x, f, TS, E, N)
     assert res.status == "ok"
     p_true = p_from_physical(MASS, c, STIFF, TS)
     qbox = res.p_pui.copy()
@@ -223,6 +225,65 @@ def test_lp_pui_matches_exact_branch_and_bound_within_one_percent(c):
         assert ach_lo - bnd_lo <= 5e-3 * (hi - lo) and bnd_hi - ach_hi <= 5e-3 * (hi - lo), name
         # and the LP relaxation loses less than 1 % of the exact width
         assert (hi - lo) <= 1.01 * exact_width, (name, hi - lo, exact_width)
+        inner = {
+            "damping": res.damping_inner_N_s_per_m,
+            "stiffness": res.stiffness_inner_N_per_m,
+        }.get(name)
+        if inner is not None:
+            # the library's inner (achieved) ends are feasible values: inside B&B's bounds
+            slack = 1e-6 * (hi - lo)
+            assert bnd_lo - slack <= inner[0] and inner[1] <= bnd_hi + slack, (name, inner, bnd_lo, bnd_hi)
+    # and the library certifies what the reference confirms
+    gap = res.relaxation_gap
+    assert max(gap.values()) <= 2 * REFINE_TOL + 1e-9, gap
+
+
+def test_achieved_points_are_feasible_and_certify_each_pui_end():
+    """The inner ends come from feasible parameter points (checked by an independent LP)."""
+    c = DAMPINGS[1]
+    x, f = euler_data(c, 300, seed=3)
+    E, N = 1.5 * E_BOUND, 1.5 * N_BOUND
+    prob = sm._Problem(x, f, E, N, 0.0, TS)
+    p_ls, _ = theta_least_squares(x, f, TS)
+    box, _ = sm._obbt(prob, sm._default_box(x, f, p_ls, 1.0), 30, 1e-3, None)
+    ends = sm._pui_bounds(prob, box, 8, REFINE_TOL, None)
+    names = [(o, s) for o in ("q", "p3", "damping", "stiffness") for s in (1, -1)]
+    for (name, sense), b in zip(names, ends, strict=True):
+        if name == "q":
+            continue
+        assert b.p_achieved is not None, name
+        # the point is consistent with the bounds (s* <= 1) and has the achieved value
+        assert minimum_noise_scale(x, f, TS, E, N, p=b.p_achieved) <= 1.0 + 1e-6, (name, sense)
+        assert sm._value_at(name, b.p_achieved, TS) == pytest.approx(b.achieved, rel=1e-12)
+        # outer bound on the right side of the achieved value, within the tolerance
+        width = ends[names.index((name, -1))].achieved - ends[names.index((name, 1))].achieved
+        assert 0.0 <= sense * (b.achieved - b.bound) <= REFINE_TOL * width * (1 + 1e-9) + 1e-15, (name, sense)
+
+
+def test_refinement_tightens_the_plain_relaxation_and_reports_its_gap():
+    c = DAMPINGS[1]
+    x, f = euler_data(c, 300, seed=3)
+    E, N = 1.5 * E_BOUND, 1.5 * N_BOUND
+    plain = set_membership_pui(x, f, TS, E, N, refine_levels=0)
+    fine = set_membership_pui(x, f, TS, E, N)
+    for a, b in (
+        (plain.mass_pui_kg, fine.mass_pui_kg),
+        (plain.damping_pui_N_s_per_m, fine.damping_pui_N_s_per_m),
+        (plain.stiffness_pui_N_per_m, fine.stiffness_pui_N_per_m),
+    ):
+        assert a[0] <= b[0] + 1e-12 * abs(b[0]) and b[1] <= a[1] + 1e-12 * abs(a[1])
+    assert max(fine.relaxation_gap.values()) <= 2 * REFINE_TOL + 1e-9
+    # the plain relaxation is measurably looser somewhere (else refinement is not tested)
+    assert max(plain.relaxation_gap.values()) > 2 * REFINE_TOL
+    for res in (plain, fine):
+        for inner, outer in (
+            (res.mass_inner_kg, res.mass_pui_kg),
+            (res.damping_inner_N_s_per_m, res.damping_pui_N_s_per_m),
+            (res.stiffness_inner_N_per_m, res.stiffness_pui_N_per_m),
+        ):
+            assert outer[0] <= inner[0] <= inner[1] <= outer[1]
+    with pytest.raises(ValueError, match="refine_tol"):
+        set_membership_pui(x, f, TS, E, N, refine_tol=1.0)
 
 
 def _rel_width(pui, ref):
