@@ -124,6 +124,8 @@ class SettingRow:
     """One damping setting's results (a row of Table 1, plus the cross-checks).
 
     Units are the paper's (N s/mm, N s^2/mm, N/mm, N). NaN where not computed.
+    ``pui_relaxation_gap`` is the largest certified excess of the m, c, k PUI widths over the
+    exact ones (``SetMembershipResult.relaxation_gap``; NaN when not certified).
     """
 
     damping_setting: float
@@ -153,6 +155,7 @@ class SettingRow:
     position_bound_m: float = math.nan
     mismatch_bound_m: float = math.nan
     noise_scale_min: float = math.nan
+    pui_relaxation_gap: float = math.nan
     n_samples_sm: int = 0
     sm_elapsed_s: float = math.nan
     status: str = "not run"
@@ -466,6 +469,8 @@ def _set_membership_row(row, dyn, gearing, dt, bounds, decimate_to_s, m_true, sm
     row.force_bound_N, row.position_bound_m = res.force_bound_N, res.position_bound_m
     row.mismatch_bound_m = float(np.max(D))
     row.noise_scale_min = res.noise_scale_min
+    gaps = [g for g in res.relaxation_gap.values() if math.isfinite(g)]
+    row.pui_relaxation_gap = max(gaps) if len(gaps) == 3 else math.nan
     row.n_samples_sm = res.n_samples
     row.sm_elapsed_s = res.elapsed_s
     row.status = res.status

@@ -77,6 +77,13 @@ def format_table(result: IdentificationResult) -> str:
     )
     lines.append("    [k in N/mm; CLS setting = profile gradient]")
     lines.append("")
+    for r in R:
+        if r.n_samples_sm:
+            lines.append(
+                f"set membership, setting {r.damping_setting:g}: {r.n_samples_sm} samples, s* = "
+                f"{_f(r.noise_scale_min, 3)}, widths within {_f(100 * r.pui_relaxation_gap, 2)} % of the exact "
+                f"PUIs (certified), {_f(r.sm_elapsed_s, 3)} s"
+            )
     fr = result.friction
     if fr:
         lines.append(
