@@ -54,6 +54,7 @@ _LAZY = {
     "NoiseBounds": "pipeline",
     "IdentificationResult": "pipeline",
     "identify": "pipeline",
+    "reversal_equations": "pipeline",
 }
 
 
@@ -73,6 +74,7 @@ __all__ = [
     "NoiseBounds",
     "IdentificationResult",
     "identify",
+    "reversal_equations",
     "AccelerometerCrossCheck",
     "LeastSquaresResult",
     "accelerometer_cross_check",

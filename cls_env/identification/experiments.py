@@ -112,31 +112,35 @@ class ExperimentConfig:
     dynamic_band_Hz : tuple of float
         Pass band of the excitation [Hz] (around the natural frequency, 0.21 Hz for
         fly-by-wire, up to where the mass shows). Chosen 0.05-1 Hz. The Euler model's
-        mismatch grows as ``Ts^3`` times the jerk (about the cube of the top frequency)
-        while the c and k signals grow at most linearly with it: on the emulator (seed 0,
-        40 s) 0.05-0.5 Hz narrowed c at setting 0.3 from 1.06 to 0.61 and k at 0.033 from
-        0.28 to 0.16 (m still inside Table 1), but the smaller mismatch bound leaves the
-        encoder bound N as the binding term and some seeds are then reported
-        ``"fragile"`` (s* 0.67-0.71: quantisation plus the servo's tracking error use
-        about 70 % of N = 1.5 x 5 um); see the issue-6 report.
+        mismatch grows as ``Ts^3`` times the jerk (about the cube of the top frequency),
+        but the per-sample mismatch bound (``NoiseBounds.per_sample_mismatch``) charges it
+        only where the jerk is: with it, 0.05-0.5 Hz gave about the same c PUIs on the
+        emulator (setting 0.2, seeds 1 and 3: 0.27/0.32 against 0.28/0.31 of the true c).
     dynamic_flat_displacement : bool
         Shape the force spectrum by the nominal ``|k - m w^2 + j c w|`` (flat displacement
         spectrum) instead of a flat force spectrum (default False: on the emulator it gave
-        wider c and k PUIs).
+        wider c and k PUIs, e.g. c 0.35/0.53 against 0.28/0.31 at setting 0.2).
     dynamic_fill : float
-        Fraction of the half displacement band that the nominal response's peak fills
-        (chosen 0.8). The nominal model is the model follower's own (reference mass,
-        configured damping, profile gradient), so the margin only has to cover the servo's
-        tracking error (tens of um); a larger fill narrows the c and k PUIs about in
-        proportion, but also grows the servo's tracking error in the position reading.
+        Fraction of the displacement band that the range of the nominal response fills,
+        centred in the band (chosen 0.95). The nominal model is the model follower's own
+        (reference mass, configured damping, profile gradient), so the margin only has to
+        cover the servo's tracking error (tens of um) and the gravity table's extra
+        stiffness (which shrinks the range: the hand force is scripted without it); the
+        PUIs are limited by the encoder bound N against the signal, so a larger fill
+        narrows the c and k PUIs about in proportion (0.8 -> 0.95 with the wider band
+        below: c at setting 0.2 from 0.35/0.40 to 0.28/0.31 on seeds 1 and 3).
     dynamic_anchor_mm : float
-        Anchor (trim) position of the dynamic data set [mm].
+        Anchor (trim) position of the dynamic data set [mm] (chosen -49: 1 mm inside the
+        lower travel limit, so the one-sided band below is as wide as the travel allows).
     dynamic_displacement_mm : tuple of float
         Band ``(lo, hi)`` of the predicted displacement from the anchor [mm]; ``lo`` must
-        exceed the detent half-width. The widest one-sided band the travel allows: the
-        PUIs are limited by the encoder bound N against the signal, so amplitude narrows
-        them. Gravity does not enter the identification (the input is the measured hinge
-        force, gravity included, which is what the model follower integrates).
+        exceed the detent half-width (0.5 mm) and ``anchor + hi`` stay 2 mm inside the
+        upper travel limit. Chosen (3, 95): with the fill's margins the nominal response
+        stays within -43.7..+43.7 mm. The gravity table (not in the scripted hand, which
+        is planned on the spring alone) moved the extremes by up to 2.6 mm on the
+        emulator, so ``lo`` keeps 2.5 mm from the detent. Gravity does not enter the
+        identification (the input is the measured hinge force, gravity included, which is
+        what the model follower integrates).
     calibration_forces_N : tuple of float
         Dynamometer forces at the FRP [N]; within about +-10 N the fly-by-wire lever stays
         within the paper's "zero FRP gravity" range.
@@ -166,9 +170,9 @@ class ExperimentConfig:
     dynamic_fade_s: float = 2.0
     dynamic_band_Hz: tuple[float, float] = (0.05, 1.0)
     dynamic_flat_displacement: bool = False
-    dynamic_fill: float = 0.8
-    dynamic_anchor_mm: float = -46.0
-    dynamic_displacement_mm: tuple[float, float] = (4.0, 88.0)
+    dynamic_fill: float = 0.95
+    dynamic_anchor_mm: float = -49.0
+    dynamic_displacement_mm: tuple[float, float] = (3.0, 95.0)
     calibration_forces_N: tuple[float, ...] = (-10.0, -7.5, -5.0, -2.5, 0.0, 2.5, 5.0, 7.5, 10.0)
     calibration_hold_s: float = 2.0
     calibration_average_s: float = 1.0
@@ -602,20 +606,19 @@ def run_dynamic_experiment(
     """Dynamic data set for the mass-spring-damper model (1) (Table 1).
 
     Spring active (scale 100 %, BP on), friction 0, anchor at ``dynamic_anchor_mm``; the
-    lever starts at rest at the middle of the displacement band under the constant force
-    that holds it there, then a band-limited, faded-in multisine is added. The amplitude is
-    chosen on the nominal model (reference mass, configured damping, profile gradient) so
-    that the displacement from the anchor stays inside ``dynamic_displacement_mm``: always
-    on the positive side, outside the detent.
+    lever starts at rest under the constant force that holds it there, then a band-limited,
+    faded-in multisine is added. The amplitude and the starting point are chosen on the
+    nominal model (reference mass, configured damping, profile gradient) so that the range
+    of the predicted displacement from the anchor fills ``dynamic_fill`` of
+    ``dynamic_displacement_mm``, centred in it: always on the positive side, outside the
+    detent.
     """
     dt = backend.control_period_s
     prof = config.profile
     rng = np.random.default_rng(derive_seed(seed if seed is not None else 0, "excitation"))
     lo, hi = (v * 1e-3 for v in config.dynamic_displacement_mm)
-    d0 = 0.5 * (lo + hi)
     w = prof.detent_half_width_m
     k = prof.gradient_N_per_m
-    f0 = prof.preload_N + k * (d0 - w)
     n_settle = int(round(config.dynamic_settle_s / dt))
     n_exc = int(round(config.dynamic_duration_s / dt))
     c_nom = config.damping_Ns_per_m(damping_setting)
@@ -630,8 +633,13 @@ def run_dynamic_experiment(
     weight = inverse_plant if config.dynamic_flat_displacement else None
     shape = band_limited_force(n_exc, dt, config.dynamic_band_Hz, rng, config.dynamic_fade_s, weight)
     resp = _response(shape, dt, m_nom, c_nom, k)
-    # dynamic_fill of the half band: margin for the model's own error (servo, mismatch)
-    amp = config.dynamic_fill * 0.5 * (hi - lo) / np.abs(resp).max()
+    # the nominal response's range fills dynamic_fill of the band, centred in it (a random
+    # multisine's response is not symmetric about its start: centring on the range, not on
+    # the start, uses the whole band); the margin covers the servo's tracking error
+    r_lo, r_hi = float(resp.min()), float(resp.max())
+    amp = config.dynamic_fill * (hi - lo) / (r_hi - r_lo)
+    d0 = 0.5 * (lo + hi) - 0.5 * amp * (r_hi + r_lo)
+    f0 = prof.preload_N + k * (d0 - w)
     force = np.concatenate([np.full(n_settle, f0), f0 + amp * shape])
     anchor = config.dynamic_anchor_mm * 1e-3
     trim = float(gearing.hinge_from_position(anchor))

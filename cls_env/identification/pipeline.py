@@ -20,9 +20,11 @@ parameters estimation"):
   10 ms (:func:`~cls_env.identification.decimate_samples`), with the input the model follower
   integrates, ``F = F_hinge + F_offset + F_injected - sign(d) (preload - gradient w)``, and
   the output the displacement from the anchor ``X = x - anchor``. Noise bounds from the
-  sensor chain (:class:`NoiseBounds`) and the model-mismatch bound of
-  :func:`~cls_env.identification.estimate_model_mismatch` at the equation-error LS
-  estimate. Status ``ok``, ``fragile`` or ``empty`` as the set-membership solver reports it.
+  sensor chain (:class:`NoiseBounds`); the equation-error bound ``D(k)`` is the Euler
+  mismatch of :func:`~cls_env.identification.estimate_model_mismatch` at the
+  equation-error LS estimate, sample by sample, plus the servo's friction-reversal
+  transient on the equations next to a velocity reversal (:func:`reversal_equations`).
+  Status ``ok``, ``fragile`` or ``empty`` as the set-membership solver reports it.
 
 "True" values are the configured ones: ``c = 0.01464 N s/mm / setting`` (PARAMETERS §1),
 ``F_d = friction setting x 0.1 N``, ``k`` = profile gradient, ``m`` = the model follower's
@@ -57,12 +59,36 @@ from .set_membership import (
     theta_least_squares,
 )
 
-__all__ = ["NoiseBounds", "SettingRow", "IdentificationResult", "identify", "ROW_KEYS"]
+__all__ = ["NoiseBounds", "SettingRow", "IdentificationResult", "identify", "reversal_equations", "ROW_KEYS"]
 
 
 @dataclass(frozen=True)
 class NoiseBounds:
-    """Noise bounds E, N of (5) from the sensor chain (PARAMETERS §2), and the mismatch D.
+    """Noise bounds E, N of (5) from the sensor chain (PARAMETERS §2), and the equation error D.
+
+    ``D(k)`` bounds what makes the lever's measured motion depart from the Euler model (3)
+    driven by the measured force, apart from the sensor noise: the **Euler mismatch** of a
+    continuous trajectory (:func:`estimate_model_mismatch`) and the **servo's tracking
+    error**. The lever follows the model follower's reference position through the inner
+    loop (P position, PI velocity) and lags it by up to ~30 um on the dynamic data sets,
+    but that part is smooth (a velocity-proportional lag plus a slow transfer-function
+    change): through the 10 ms second differences of (3) it costs <= 0.22 um of equation
+    error (emulator, seeds 0-9, all four settings; measured as the Euler operator applied
+    to lever minus model position). That part has no term of its own: it is of the order
+    of the force-noise floor ``2 theta3 E`` = 0.17 um of the per-sample Euler bound and
+    is left to the margins (``mismatch_safety``, ``safety``); the true parameters stayed
+    consistent at ``s* ~ 0.6`` on every record measured. The exception is a **velocity
+    reversal**: the axis's own Coulomb friction (drive and hinge, not seen by the load cell, so not integrated by
+    the model follower) steps by twice its level and the velocity loop's integrator
+    rejects the step in about 50 ms; meanwhile the lever departs from the model by a few
+    micrometres (3.4 um peak on the emulator) and the equations that span it carry up to
+    3.3 um of equation error, beyond what the encoder bound N leaves to spare. It is added
+    to ``D`` on those equations only (:func:`reversal_equations`). Without it the
+    smallest consistent noise scale ``s*`` of some records exceeded ``1 / safety`` (the
+    quantisation bound N is then binding, s* 0.67-0.71) and they were reported
+    ``"fragile"``; with the model position instead of the lever position (zero tracking
+    error) the PUIs were within 1 % of the lever-position ones, so the tracking error
+    costs no width: it only decided the status (issue-6 report).
 
     Attributes
     ----------
@@ -81,9 +107,21 @@ class NoiseBounds:
         Bound the Euler mismatch sample by sample (``per_sample=True`` of
         :func:`estimate_model_mismatch`: ``mismatch_safety`` times the local simulated
         residual plus the force-noise term ``2 theta3 E``) instead of by its worst case
-        over the record. Default False: it narrows c and k well inside Table 1 on the
-        emulator, but the encoder bound N then becomes binding and some records are
-        reported ``"fragile"`` (see the issue-6 report).
+        over the record. Default True: the worst case is reached only where the jerk is,
+        and bounding every equation by it roughly doubles the c and k PUIs (emulator, seed
+        0, the former 0.8-fill excitation: c at setting 0.3 0.50 against 1.10 of the true
+        value, k at 0.033 0.09 against 0.29).
+    servo_reversal_error_m : float
+        Equation error of the servo's friction-reversal transient [m] (the exact figure,
+        like the sensor quantities: multiplied by ``safety``). Chosen 3.3 um: the largest
+        value measured on the emulator (3.26 um: seeds 0-9, settings 0.033-0.3, the
+        default dynamic excitation; hardware friction 0.2 N at the FRP). It scales with
+        the axis's Coulomb friction and the servo's disturbance compliance, so a real rig
+        needs its own figure (e.g. from the inner loop's response to a friction step).
+        0 disables the term.
+    servo_settle_s : float
+        How long after a reversal the transient lasts in the equation error [s] (chosen
+        0.06: beyond 60 ms the measured equation error is <= 0.22 um, the smooth part).
     """
 
     force_quantum_N: float = 0.01
@@ -91,7 +129,9 @@ class NoiseBounds:
     encoder_resolution_m: float = 10e-6
     safety: float = 1.5
     mismatch_safety: float = 2.0
-    per_sample_mismatch: bool = False
+    per_sample_mismatch: bool = True
+    servo_reversal_error_m: float = 3.3e-6
+    servo_settle_s: float = 0.06
 
     def __post_init__(self) -> None:
         for k, v in asdict(self).items():
@@ -109,6 +149,11 @@ class NoiseBounds:
     def position_bound_m(self) -> float:
         """N [m]."""
         return self.safety * 0.5 * self.encoder_resolution_m
+
+    @property
+    def servo_reversal_bound_m(self) -> float:
+        """The servo's reversal term of D [m] (on the equations of :func:`reversal_equations`)."""
+        return self.safety * self.servo_reversal_error_m
 
 
 #: keys every row of :meth:`IdentificationResult.as_dict` has (the CLI's ``--json`` contract)
@@ -154,6 +199,8 @@ class SettingRow:
     force_bound_N: float = math.nan
     position_bound_m: float = math.nan
     mismatch_bound_m: float = math.nan
+    servo_bound_m: float = math.nan
+    reversal_fraction: float = math.nan
     noise_scale_min: float = math.nan
     pui_relaxation_gap: float = math.nan
     n_samples_sm: int = 0
@@ -431,6 +478,53 @@ def dynamic_signals(ds: Dataset, gearing, dt: float) -> tuple[np.ndarray, np.nda
     return keep, x, f
 
 
+def reversal_equations(
+    position_m: np.ndarray, dt: float, Ts: float, encoder_resolution_m: float, settle_s: float,
+    half_span_s: float = 0.01,
+) -> np.ndarray:  # fmt: skip
+    """Equations of (3) at ``Ts`` that a velocity reversal's servo transient may reach.
+
+    ``position_m`` is the measured position at the control rate ``dt``; the equations are
+    those of ``decimate_samples(position_m, ., dt, Ts)`` (``x[::n]``): equation ``j`` spans
+    the decimated samples ``j .. j + 2``. Returns a boolean array of shape ``(N_s - 2,)``.
+
+    The speed is estimated by the centred difference over ``+-half_span_s``; with the
+    encoder's quantisation (``|error| <= resolution / 2`` per sample) its error is at most
+    ``v_q = resolution / (2 half_span)`` (0.5 mm/s for 10 um and 10 ms). Every control
+    period whose estimated speed is below ``2 v_q`` may hold a reversal (the factor 2 covers
+    the true speed at the nearest sample, ``|a| dt / 2``, for accelerations up to 1 m/s^2
+    at 1 ms): the control periods from there to ``settle_s`` later are marked, and so is
+    every equation whose span touches a marked period. Only speeds near zero are marked,
+    so a slow turnaround marks a longer stretch (conservative: it only gives those
+    equations more room).
+    """
+    x = np.asarray(position_m, dtype=float)
+    n = x.size
+    dec = int(round(Ts / dt))
+    h = max(int(round(half_span_s / dt)), 1)
+    if dec < 1 or n < 3 * dec:
+        raise ValueError(f"need Ts >= dt and at least 3 decimated samples, got Ts={Ts}, dt={dt}, {n} samples")
+    # |estimated speed| <= 2 v_q, i.e. the position moved by at most two encoder counts
+    # over the span; the first and last h periods take their nearest estimate
+    if n <= 2 * h:
+        slow = np.ones(n, bool)
+    else:
+        slow = np.zeros(n, bool)
+        slow[h:-h] = np.abs(x[2 * h :] - x[: -2 * h]) <= 2.0 * encoder_resolution_m
+        slow[:h] = slow[h]
+        slow[-h:] = slow[-h - 1]
+    # marked: within [t_slow, t_slow + settle] of a slow period
+    a = int(round(settle_s / dt))
+    cs = np.concatenate([[0], np.cumsum(slow)])
+    i = np.arange(n)
+    marked = (cs[i + 1] - cs[np.maximum(i - a, 0)]) > 0
+    # equation j spans control periods dec*j .. dec*(j+2)
+    nd = (n - 1) // dec + 1
+    j = np.arange(nd - 2)
+    cm = np.concatenate([[0], np.cumsum(marked)])
+    return (cm[np.minimum(dec * (j + 2) + 1, n)] - cm[dec * j]) > 0
+
+
 def _set_membership_row(row, dyn, gearing, dt, bounds, decimate_to_s, m_true, sm_options, traces) -> None:
     keep, X, F = dynamic_signals(dyn, gearing, dt)
     w = float(dyn.attrs["detent_half_width_m"])
@@ -457,17 +551,23 @@ def _set_membership_row(row, dyn, gearing, dt, bounds, decimate_to_s, m_true, sm
             DAMPING_BASE_NS_PER_MM * 1e3 / row.damping_setting,
             row.k_true_N_per_mm * 1e3,
         )
-    D = estimate_model_mismatch(
+    D_euler = estimate_model_mismatch(
         fd, ts, m_ls, c_ls, k_ls, safety=bounds.mismatch_safety, per_sample=bounds.per_sample_mismatch,
         force_bound_N=bounds.force_bound_N,
     )  # fmt: skip
+    D = D_euler
+    if bounds.servo_reversal_bound_m > 0:
+        rev = reversal_equations(Xk, dt, ts, bounds.encoder_resolution_m, bounds.servo_settle_s)
+        D = D_euler + bounds.servo_reversal_bound_m * rev
+        row.reversal_fraction = float(rev.mean())
+    row.servo_bound_m = bounds.servo_reversal_bound_m
     res = set_membership_pui(xd, fd, ts, bounds.force_bound_N, bounds.position_bound_m, D, **sm_options)
     row.m_ls_Ns2_per_mm, row.c_eq_ls_Ns_per_mm, row.k_ls_N_per_mm = m_ls / 1e3, c_ls / 1e3, k_ls / 1e3
     row.m_min_Ns2_per_mm, row.m_max_Ns2_per_mm = (float(v) for v in res.mass_pui_N_s2_per_mm)
     row.c_min_Ns_per_mm, row.c_max_Ns_per_mm = (float(v) for v in res.damping_pui_N_s_per_mm)
     row.k_min_N_per_mm, row.k_max_N_per_mm = (float(v) for v in res.stiffness_pui_N_per_mm)
     row.force_bound_N, row.position_bound_m = res.force_bound_N, res.position_bound_m
-    row.mismatch_bound_m = float(np.max(D))
+    row.mismatch_bound_m = float(np.max(D_euler))
     row.noise_scale_min = res.noise_scale_min
     gaps = [g for g in res.relaxation_gap.values() if math.isfinite(g)]
     row.pui_relaxation_gap = max(gaps) if len(gaps) == 3 else math.nan

@@ -180,18 +180,15 @@ def test_true_mck_inside_the_puis_and_mass_pui_tighter_than_table1(pui_full):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "measured on the emulator (40 s record, development seed 4): c widths 0.20/0.38/0.62/0.82 vs Table 1 "
-        "0.31/0.42/0.32/0.57 and k widths 0.32/0.18/0.15/0.15 vs 0.21/0.17/0.15/0.17: the encoder "
-        "bound N (second differences at 10 ms) and the Euler mismatch D limit c at low damping and k "
-        "at high damping; see the issue-6 report"
-    ),
-)
 def test_c_and_k_puis_tighter_than_table1(pui_full):
+    """Issue 6. Seed 0 gives c widths 0.06/0.15/0.21/0.40 against Table 1's 0.31/0.42/0.32/0.57
+    and k widths 0.09/0.07/0.07/0.07 against 0.21/0.17/0.15/0.17 (seeds 0-9: every m, c and k
+    width inside Table 1; the tightest is c at setting 0.2, 0.31 against 0.32 on seed 3). It
+    needs the per-sample Euler mismatch bound and the excitation that fills the travel; the
+    servo's reversal term of D keeps the status "ok" (it costs no width)."""
     _, res = pui_full
     for i, r in enumerate(res.rows):
+        assert r.status == "ok", (r.damping_setting, r.message)
         _, c, k = _rel_widths(r)
         pm, pc, pk = _paper_widths(i)
         assert c < pc and k < pk, (r.damping_setting, c, pc, k, pk)
