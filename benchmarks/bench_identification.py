@@ -53,7 +53,7 @@ def test_pui_1000_samples(benchmark):
     res = benchmark.pedantic(set_membership_pui, args=(x, f, TS, E, N), rounds=1, iterations=1)
     _check(res)
     # default options certify the PUIs of m, c, k within 1 % of the exact ones, in this time
-    assert max(res.relaxation_gap.values()) <= 0.01, res.relaxation_gap
+    assert all(0.0 <= g <= 0.01 for g in res.relaxation_gap.values()), res.relaxation_gap
     if benchmark.enabled:
         assert res.elapsed_s < 10.0
 

@@ -79,10 +79,14 @@ def format_table(result: IdentificationResult) -> str:
     lines.append("")
     for r in R:
         if r.n_samples_sm:
+            cert = (
+                f"widths within {_f(100 * r.pui_relaxation_gap, 2)} % of the exact PUIs (certified)"
+                if math.isfinite(r.pui_relaxation_gap)
+                else "closeness to the exact PUIs not certified"
+            )
             lines.append(
-                f"set membership, setting {r.damping_setting:g}: {r.n_samples_sm} samples, s* = "
-                f"{_f(r.noise_scale_min, 3)}, widths within {_f(100 * r.pui_relaxation_gap, 2)} % of the exact "
-                f"PUIs (certified), {_f(r.sm_elapsed_s, 3)} s"
+                f"set membership, setting {r.damping_setting:g}: {r.n_samples_sm} samples, "
+                f"s* = {_f(r.noise_scale_min, 3)}, {r.status}, {cert}, {_f(r.sm_elapsed_s, 3)} s"
             )
     fr = result.friction
     if fr:

@@ -83,6 +83,7 @@ All quantities are SI inside: positions in m, forces in N, time in s.
 from __future__ import annotations
 
 import heapq
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -302,6 +303,7 @@ class _Problem:
     x2: np.ndarray = field(init=False)
     f2: np.ndarray = field(init=False)
     n_lp: int = 0
+    parent: _Problem | None = None  # LPs of a shrunk copy are counted in its parent
 
     def __post_init__(self) -> None:
         self.d2, self.d1, self.x2, self.f2 = _differences(self.x, self.f)
@@ -318,7 +320,7 @@ class _Problem:
         if fraction not in cache:
             k = 1.0 - fraction
             cache[fraction] = _Problem(
-                self.x, self.f, k * self.E, k * self.N, k * np.asarray(self.D), self.Ts
+                self.x, self.f, k * self.E, k * self.N, k * np.asarray(self.D), self.Ts, parent=self
             )
         return cache[fraction]
 
@@ -425,8 +427,12 @@ def _normalise_rows(
     return A[keep].tocsr(), (b / np.where(keep, scale, 1.0))[keep]
 
 
+_LP_COUNT_LOCK = threading.Lock()
+
+
 def _run_lp(prob: _Problem, cost: np.ndarray, **kw):
-    prob.n_lp += 1
+    with _LP_COUNT_LOCK:  # the LPs of one problem run in several threads
+        (prob.parent or prob).n_lp += 1
     nrm = np.abs(cost).max()
     return linprog(cost / nrm, method=_HIGHS_METHOD, options=_HIGHS_OPTIONS, **kw)
 
@@ -577,7 +583,7 @@ def _exact_at(
         d = 1
     try:
         _, r = _linear_extreme(prob, prob.build(pt), np.array([0.0, 0.0, 1.0]), d)
-    except _Infeasible:
+    except (_Infeasible, RuntimeError):  # an achieved value is optional: no point here
         return None
     return float(_value_at(objective, r, prob.Ts)), r
 
@@ -603,7 +609,7 @@ def _fixed_p1(
         h = (box[1, 1] - box[1, 0]) / 16.0
         pt[1] = (max(box[1, 0], p2 - h), min(box[1, 1], p2 + h))
         _, q = _objective_extreme(prob, prob.shrunk(_ACHIEVED_SHRINK).build(pt), objective, sense)
-    except _Infeasible:
+    except (_Infeasible, RuntimeError):  # an achieved value is optional: no point here
         return None
     return _exact_at(prob, box, (p1, q[1]), objective, sense)
 
@@ -661,14 +667,16 @@ class _Bound:
 def _root_bound(prob: _Problem, box: np.ndarray, objective: str, sense: int) -> _Bound:
     """The plain relaxation's bound on ``box`` and an achieved value near its optimum.
 
-    ``q = p1 - p2`` (the ``theta2`` PUI) gets no achieved value: its extremes lie on the
-    edges of the OBBT box of ``p1``, which are themselves outer bounds.
+    ``q = p1 - p2`` (the ``theta2`` PUI) is not refined and gets no achieved value. The
+    bound is clamped to the achieved value (two solves: a hair apart at an exact bound).
     """
     v, p = _objective_extreme(prob, prob.build(box), objective, sense)
     if objective == "q":
         return _Bound(v, p, np.nan)
     a = _achieved(prob, box, p, objective, sense)
-    return _Bound(v, p, np.nan) if a is None else _Bound(v, p, *a)
+    if a is None:
+        return _Bound(v, p, np.nan)
+    return _Bound(sense * min(sense * v, sense * a[0]), p, *a)
 
 
 class _EndSearch:
@@ -711,16 +719,16 @@ class _EndSearch:
             key, cnt, node, p_node, done = heap[0]
             if self.best - key <= tol_abs:
                 break
-            w = node[:2, 1] - node[:2, 0]
-            if w.max() <= self.w_min * (1 + 1e-9):
-                self.exhausted = True
-                break
             if not done:  # achieved values only for leaves that come to the top
                 a = _achieved(prob, node, p_node, objective, s, self.p_best)
                 if a is not None and s * a[0] < self.best:
                     self.best, self.p_best = s * a[0], a[1]
                 heapq.heapreplace(heap, (key, cnt, node, p_node, True))
                 continue
+            w = node[:2, 1] - node[:2, 0]
+            if w.max() <= self.w_min * (1 + 1e-9):
+                self.exhausted = True
+                break
             heapq.heappop(heap)
             j = 0 if w[0] >= w[1] else 1
             mid = 0.5 * (node[j, 0] + node[j, 1])
@@ -1110,16 +1118,18 @@ def set_membership_pui(
     n_threads : int
         Threads for independent LPs (min and max on the same polytope); 1 for serial.
     refine_levels : int
-        Maximum bisection depth in ``p1`` for the bounds of ``theta2, p3, m, c, k`` (see
-        ``_EndSearch``); 0 for the plain OBBT relaxation (no refinement; the achieved
-        values are still computed).
+        Maximum branch-and-bound depth for the ends of the ``m (p3), c, k`` PUIs (see
+        ``_EndSearch``: a leaf stops being split once its ``p1`` and ``p2`` widths are
+        ``2**refine_levels`` times smaller than the box's ``p1`` width); 0 for the plain
+        OBBT relaxation (no refinement; the achieved values and ``relaxation_gap`` are still
+        computed). ``theta1`` and ``theta2`` come from the plain relaxation.
     refine_tol : float
         Stop refining an end of a PUI once its bound and its best achieved (feasible) value
-        are within ``refine_tol`` times the PUI's inner width (from the unrefined bounds).
-        The exact PUI lies between the inner (achieved) and the outer (reported) interval,
-        so the reported width is within ``2 refine_tol`` of the exact one whenever every end
-        converged (``relaxation_gap`` says how close it is). Default ``REFINE_TOL``: 1 %.
-        0 bisects to ``refine_levels`` regardless.
+        are within ``refine_tol`` times the PUI's inner width. The exact PUI lies between
+        the inner (achieved) and the outer (reported) interval, so the reported width is
+        within ``2 refine_tol`` of the exact one whenever every end converged
+        (``relaxation_gap`` says how close it is). Default ``REFINE_TOL`` (0.005): 1 %.
+        0 refines to ``refine_levels`` regardless.
 
     Returns
     -------
@@ -1164,29 +1174,33 @@ def set_membership_pui(
     pool = ThreadPoolExecutor(n_threads) if n_threads > 1 else None
     iterations = 0
     expansions = 0
+
+    def empty(exc: _Infeasible) -> SetMembershipResult:
+        msg = (
+            f"{exc}. The relaxation contains every feasible parameter of the search "
+            f"box, so the feasible parameter set is empty there: the noise bounds "
+            f"E = {E:g} N, N = {N:g} m, D = {D_max:g} m are too small for these data "
+            f"(or the model does not fit them). The LS estimate needs the scale "
+            f"{s_ls:.3g}; widen E or N (and D)."
+        )
+        return _nan_result(
+            status="empty",
+            message=msg,
+            iterations=iterations,
+            n_lp=prob.n_lp,
+            n_box_expansions=expansions,
+            elapsed_s=time.perf_counter() - t0,
+            **common,
+        )
+
     try:
         while True:
             try:
                 box, it = _obbt(prob, box0, max_iterations, rel_tol, pool)
                 iterations += it
-                sols = _pui_bounds(prob, box, refine_levels, refine_tol, pool)
+                sols = _root_bounds(prob, box, pool)
             except _Infeasible as exc:
-                msg = (
-                    f"{exc}. The relaxation contains every feasible parameter of the search "
-                    f"box, so the feasible parameter set is empty there: the noise bounds "
-                    f"E = {E:g} N, N = {N:g} m, D = {D_max:g} m are too small for these data "
-                    f"(or the model does not fit them). The LS estimate needs the scale "
-                    f"{s_ls:.3g}; widen E or N (and D)."
-                )
-                return _nan_result(
-                    status="empty",
-                    message=msg,
-                    iterations=iterations,
-                    n_lp=prob.n_lp,
-                    n_box_expansions=expansions,
-                    elapsed_s=time.perf_counter() - t0,
-                    **common,
-                )
+                return empty(exc)
             p3_lo, p3_hi = sols[2].bound, sols[3].bound
             if box_is_outer_bound or expansions >= max_box_expansions:
                 break
@@ -1203,6 +1217,11 @@ def set_membership_pui(
             box0[touch_lo, 0] -= w0[touch_lo]
             if box0[2, 0] <= 0:
                 box0[2, 0] = 0.1 * p3_lo if p3_lo > 0 else 1e-3 * box0[2, 1]
+        try:  # refined once, on the final box
+            sols = _refined_bounds(prob, box, sols, refine_levels, refine_tol, pool)
+        except _Infeasible as exc:
+            return empty(exc)
+        p3_lo, p3_hi = sols[2].bound, sols[3].bound
         q_lo, q_hi = sols[0].bound, sols[1].bound
         damping = np.array([sols[4].bound, sols[5].bound])
         stiffness = np.array([sols[6].bound, sols[7].bound])
@@ -1255,47 +1274,66 @@ def set_membership_pui(
     )
 
 
-def _pui_bounds(
+_PUI_JOBS = [(o, s) for o in ("q", "p3", "damping", "stiffness") for s in (1, -1)]
+
+
+def _map(pool: ThreadPoolExecutor | None, fn, args_list: list[tuple]) -> list:
+    if pool is None:
+        return [fn(*a) for a in args_list]
+    futs = [pool.submit(fn, *a) for a in args_list]
+    return [fu.result() for fu in futs]
+
+
+def _root_bounds(prob: _Problem, box: np.ndarray, pool: ThreadPoolExecutor | None) -> list[_Bound]:
+    """Both ends of the PUIs of ``q, p3, c, k`` from the plain relaxation on the OBBT box."""
+    return _map(pool, _root_bound, [(prob, box, o, s) for o, s in _PUI_JOBS])
+
+
+def _refined_bounds(
     prob: _Problem,
     box: np.ndarray,
+    roots: list[_Bound],
     levels: int,
     tol: float,
     pool: ThreadPoolExecutor | None,
 ) -> list[_Bound]:
-    """Both ends of the PUIs of ``q, p3, c, k`` on the OBBT box, refined to ``tol``.
+    """The ends of ``p3, c, k`` (``roots`` from :func:`_root_bounds`) refined to ``tol``.
 
-    First the plain relaxation's bound and an achieved value for every end. Then every end
-    of ``p3, c, k`` is refined until its gap is at most ``tol`` times the PUI's inner width
-    (achieved max minus achieved min), in rounds: the inner width only grows as achieved
-    values improve, so each round's tolerance is valid for the final width, and an end
-    without an achieved value yet (inner width unknown: the outer one is used) is taken up
-    again in the next round. At most four rounds; an end stops early when its bisection
-    depth reaches ``levels``.
+    Every end is refined until its gap is at most ``tol`` times the inner width of its PUI
+    (achieved max minus achieved min) in the unit of the reported interval: ``c``, ``k``,
+    and ``m = Ts^2 / p3`` for the ends of ``p3`` (a gap ``a - b`` in ``p3`` costs
+    ``Ts^2 |a - b| / (a b)`` in ``m``). This goes in rounds: the inner width only grows as
+    achieved values improve, and the criterion is evaluated at the round's start values, so
+    each round's tolerance is valid for the final width; an end without an achieved value
+    yet (inner width unknown: the outer one is used) is taken up again in the next round.
+    At most four rounds; an end stops early when its depth reaches ``levels``.
     """
-    jobs = [(o, s) for o in ("q", "p3", "damping", "stiffness") for s in (1, -1)]
-
-    def run(fn, args_list):
-        if pool is None:
-            return [fn(*a) for a in args_list]
-        futs = [pool.submit(fn, *a) for a in args_list]
-        return [fu.result() for fu in futs]
-
-    roots = run(_root_bound, [(prob, box, o, s) for o, s in jobs])
     if levels == 0:
         return roots
-    searches = {i: _EndSearch(prob, box, o, s, levels, roots[i]) for i, (o, s) in enumerate(jobs) if o != "q"}
+    Ts2 = prob.Ts**2
+    searches = {
+        i: _EndSearch(prob, box, o, s, levels, roots[i]) for i, (o, s) in enumerate(_PUI_JOBS) if o != "q"
+    }
     for _ in range(4):
         todo = []
         for i, se in searches.items():
             lo, hi = searches[i - i % 2], searches[i - i % 2 + 1]
-            width = (-hi.best) - lo.best  # achieved max - achieved min
-            if not (np.isfinite(width) and width > 0):
-                width = hi.root.bound - lo.root.bound
-            if se.gap() > tol * width and not se.exhausted:
-                todo.append((se, tol * width))
+            a_lo, a_hi = lo.best, -hi.best  # achieved min and max
+            if not (np.isfinite(a_lo) and np.isfinite(a_hi) and a_hi > a_lo):
+                a_lo, a_hi = lo.root.bound, hi.root.bound
+            if _PUI_JOBS[i][0] == "p3":
+                # tolerance in mass units, at the smaller of the end's bound and achieved value
+                w_m = Ts2 / a_lo - Ts2 / a_hi
+                b = se.sense * se.heap[0][0] if se.heap else a_lo
+                a = se.sense * se.best if np.isfinite(se.best) else b
+                tol_abs = tol * w_m * min(abs(a), abs(b)) ** 2 / Ts2
+            else:
+                tol_abs = tol * (a_hi - a_lo)
+            if se.gap() > tol_abs and not se.exhausted:
+                todo.append((se, tol_abs))
         if not todo:
             break
-        run(_EndSearch.run, todo)
+        _map(pool, _EndSearch.run, todo)
     return roots[:2] + [searches[i].result() for i in sorted(searches)]
 
 
@@ -1323,7 +1361,9 @@ def set_membership_pui_windowed(
 
     The result is an outer bound of, and in general wider than, the full-record PUI: the
     noise sequences of two windows are not forced to agree on the shared samples. The
-    ``m, c, k`` PUIs are intersections of the windows' Charnes-Cooper PUIs (each valid).
+    ``m, c, k`` PUIs are intersections of the windows' (refined) PUIs, each valid; the
+    windows' inner values are not inner values of the record (a point feasible for one
+    window need not be for all), so the result has none and no ``relaxation_gap``.
     ``s*`` and the status are evaluated on the whole record (at the LS estimate and at the
     mean of the windows' central estimates).
 

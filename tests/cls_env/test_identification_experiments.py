@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -137,10 +138,16 @@ def _inside(r) -> list[bool]:
     ]
 
 
-@pytest.fixture(scope="module")
-def pui_full():
-    """The default 40 s dynamic record (4000 samples at 10 ms), seed 0."""
-    return _pui_rows(0, 40.0)
+#: seeds of the set-membership acceptance run in every test run (0, and 3: the least margin
+#: seen, c at setting 0.2). The full list of ten takes ~100 s per seed on 2 cores and runs on
+#: demand: CLS_ENV_SM_SEEDS="0 1 2 3 4 5 6 7 8 9" python -m pytest -k pui <this file>
+SM_SEEDS = [int(s) for s in os.environ.get("CLS_ENV_SM_SEEDS", "0 3").split()]
+
+
+@pytest.fixture(scope="module", params=SM_SEEDS, ids=[f"seed{s}" for s in SM_SEEDS])
+def pui_full(request):
+    """The default 40 s dynamic record (4000 samples at 10 ms) of one listed seed."""
+    return _pui_rows(request.param, 40.0)
 
 
 @pytest.mark.slow
@@ -177,6 +184,8 @@ def test_true_mck_inside_the_puis_and_mass_pui_tighter_than_table1(pui_full):
         assert r.status == "ok", (r.damping_setting, r.message)
         assert all(_inside(r)), (r.damping_setting, r.as_dict())
         assert _rel_widths(r)[0] < _paper_widths(i)[0], (r.damping_setting, _rel_widths(r))
+        # the default refinement certifies the widths within 1 % of the exact PUIs
+        assert 0.0 <= r.pui_relaxation_gap <= 0.01, (r.damping_setting, r.pui_relaxation_gap)
 
 
 @pytest.mark.slow

@@ -235,7 +235,7 @@ def test_lp_pui_matches_exact_branch_and_bound_within_one_percent(c):
             assert bnd_lo - slack <= inner[0] and inner[1] <= bnd_hi + slack, (name, inner, bnd_lo, bnd_hi)
     # and the library certifies what the reference confirms
     gap = res.relaxation_gap
-    assert max(gap.values()) <= 2 * REFINE_TOL + 1e-9, gap
+    assert all(0.0 <= g <= 2 * REFINE_TOL + 1e-9 for g in gap.values()), gap  # NaN fails too
 
 
 def test_achieved_points_are_feasible_and_certify_each_pui_end():
@@ -246,8 +246,8 @@ def test_achieved_points_are_feasible_and_certify_each_pui_end():
     prob = sm._Problem(x, f, E, N, 0.0, TS)
     p_ls, _ = theta_least_squares(x, f, TS)
     box, _ = sm._obbt(prob, sm._default_box(x, f, p_ls, 1.0), 30, 1e-3, None)
-    ends = sm._pui_bounds(prob, box, 8, REFINE_TOL, None)
-    names = [(o, s) for o in ("q", "p3", "damping", "stiffness") for s in (1, -1)]
+    ends = sm._refined_bounds(prob, box, sm._root_bounds(prob, box, None), 8, REFINE_TOL, None)
+    names = sm._PUI_JOBS
     for (name, sense), b in zip(names, ends, strict=True):
         if name == "q":
             continue
@@ -255,9 +255,15 @@ def test_achieved_points_are_feasible_and_certify_each_pui_end():
         # the point is consistent with the bounds (s* <= 1) and has the achieved value
         assert minimum_noise_scale(x, f, TS, E, N, p=b.p_achieved) <= 1.0 + 1e-6, (name, sense)
         assert sm._value_at(name, b.p_achieved, TS) == pytest.approx(b.achieved, rel=1e-12)
-        # outer bound on the right side of the achieved value, within the tolerance
-        width = ends[names.index((name, -1))].achieved - ends[names.index((name, 1))].achieved
-        assert 0.0 <= sense * (b.achieved - b.bound) <= REFINE_TOL * width * (1 + 1e-9) + 1e-15, (name, sense)
+        # outer bound on the right side of the achieved value, within the tolerance (for p3:
+        # in the unit of the reported PUI, m = Ts^2 / p3)
+        lo, hi = ends[names.index((name, 1))].achieved, ends[names.index((name, -1))].achieved
+        if name == "p3":
+            gap, width = abs(TS**2 / b.bound - TS**2 / b.achieved), TS**2 / lo - TS**2 / hi
+        else:
+            gap, width = sense * (b.achieved - b.bound), hi - lo
+        assert sense * (b.achieved - b.bound) >= 0.0, (name, sense)
+        assert gap <= REFINE_TOL * width * (1 + 1e-9), (name, sense, gap, width)
 
 
 def test_refinement_tightens_the_plain_relaxation_and_reports_its_gap():
@@ -272,9 +278,10 @@ def test_refinement_tightens_the_plain_relaxation_and_reports_its_gap():
         (plain.stiffness_pui_N_per_m, fine.stiffness_pui_N_per_m),
     ):
         assert a[0] <= b[0] + 1e-12 * abs(b[0]) and b[1] <= a[1] + 1e-12 * abs(a[1])
-    assert max(fine.relaxation_gap.values()) <= 2 * REFINE_TOL + 1e-9
+    assert all(0.0 <= g <= 2 * REFINE_TOL + 1e-9 for g in fine.relaxation_gap.values()), fine.relaxation_gap
     # the plain relaxation is measurably looser somewhere (else refinement is not tested)
     assert max(plain.relaxation_gap.values()) > 2 * REFINE_TOL
+    assert all(g >= 0.0 for g in plain.relaxation_gap.values()), plain.relaxation_gap
     for res in (plain, fine):
         for inner, outer in (
             (res.mass_inner_kg, res.mass_pui_kg),
