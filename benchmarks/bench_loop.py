@@ -100,28 +100,27 @@ def test_bench_emulator_period(benchmark):
     _assert_budget(benchmark, "emulator period")
 
 
-def test_bench_emulator_compiled_run(benchmark):
-    """1 s of CLS (1000 periods) in one compiled call: the emulator's own speed."""
+@pytest.mark.parametrize(
+    "hand_kind",
+    ["at_rest", "moving_lever"],
+)
+def test_bench_emulator_compiled_run(benchmark, hand_kind):
+    """1 s of CLS (1000 periods) in one compiled call: the emulator's own speed. With the
+    lever at rest (a constant 1 N m hand) and moving (a 1.3 Hz hand force of +-6 N m: no
+    stiction, the current loop's rotor speed is never zero; the at-rest run is the cheaper
+    case)."""
     emu = EmulatorBackend(EmulatorConfig(), np.random.default_rng(0))
-    hand = np.full(1000, 1.0)
+    if hand_kind == "at_rest":
+        hand = np.full(1000, 1.0)
+    else:
+        hand = 6.0 * np.sin(2 * np.pi * 1.3 * np.arange(1000) * 1e-3)
     emu.run(Commands(), hand)
     benchmark.pedantic(emu.run, args=(Commands(), hand), rounds=30, iterations=1)
     if benchmark.enabled:
         per_period = float(np.median(benchmark.stats.stats.data)) / 1000
-        print(f"emulator: {per_period * 1e6:.2f} us per 1 ms period = {TS / per_period:.0f}x real time")
-        assert per_period <= 20e-6, "emulator slower than 50x real time"
-
-
-def test_bench_emulator_compiled_run_moving_lever(benchmark):
-    """As above with the lever moving (a 1.3 Hz hand force of +-6 N m): no stiction, the
-    current loop's rotor speed is never zero (the at-rest run above is the cheaper case)."""
-    emu = EmulatorBackend(EmulatorConfig(), np.random.default_rng(0))
-    hand = 6.0 * np.sin(2 * np.pi * 1.3 * np.arange(1000) * 1e-3)
-    emu.run(Commands(), hand)
-    benchmark.pedantic(emu.run, args=(Commands(), hand), rounds=30, iterations=1)
-    if benchmark.enabled:
-        per_period = float(np.median(benchmark.stats.stats.data)) / 1000
-        print(f"emulator, moving lever: {per_period * 1e6:.2f} us per 1 ms period = {TS / per_period:.0f}x")
+        print(
+            f"emulator ({hand_kind}): {per_period * 1e6:.2f} us per 1 ms period = {TS / per_period:.0f}x real time"
+        )
         assert per_period <= 20e-6, "emulator slower than 50x real time"
 
 

@@ -23,6 +23,7 @@ import pytest
 import scipy.sparse as sp
 from scipy import signal
 from scipy.optimize import linprog
+from sm_data import MASS, STIFF, continuous_data
 
 import cls_env.identification.set_membership as sm
 from cls_env.identification import (
@@ -39,8 +40,6 @@ from cls_env.identification import (
 from cls_env.identification.set_membership import REFINE_TOL
 
 TS = 0.01
-MASS = 100.0
-STIFF = 170.0
 # emulator damping 0.01464 N s/mm / setting (PARAMETERS.md section 1), in N s/m
 DAMPINGS = [14.64 / r for r in (0.033, 0.1, 0.2, 0.3)]
 E_BOUND = 0.055  # 0.05 N uniform + half of the 0.01 N quantum
@@ -402,22 +401,9 @@ def test_windowed_pui_is_an_outer_bound_of_the_full_record():
     assert _rel_width(win.damping_pui_N_s_per_m, c) < 3 * _rel_width(full.damping_pui_N_s_per_m, c) + 0.05
 
 
-def continuous_data(c: float, n_fine: int, seed: int, h: float = 0.001):
-    """Continuous model (1) simulated exactly at 1 ms (force linear between samples)."""
-    rng = np.random.default_rng(seed)
-    sos = signal.butter(2, [0.1, 2.0], btype="bandpass", fs=1 / h, output="sos")
-    w = signal.sosfilt(sos, rng.standard_normal(n_fine + 5000))[5000:]
-    force = 20.0 * w / np.abs(w).max()
-    sysd = signal.cont2discrete(([1.0], [MASS, c, STIFF]), h, method="foh")
-    x = signal.dlsim((np.squeeze(sysd[0]), sysd[1], h), force)[1].ravel()
-    x_meas = np.round(x / 1e-5) * 1e-5
-    f_meas = np.round((force + rng.uniform(-0.05, 0.05, n_fine)) / 0.01) * 0.01
-    return x_meas, f_meas, force
-
-
 def test_continuous_data_need_the_model_mismatch_term():
     c = DAMPINGS[3]
-    x1, f1, force = continuous_data(c, 6000, seed=8)
+    x1, f1, force, _ = continuous_data(c, 6000, seed=8)
     x, f, ts = decimate_samples(x1, f1, 0.001, 0.01)
     assert ts == pytest.approx(0.01) and x.size == 600
     D = estimate_model_mismatch(force[::10], ts, MASS, c, STIFF)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy import signal
+from sm_data import MASS, STIFF, continuous_data
 
 from cls_env.identification import (
     decimate_samples,
@@ -23,26 +23,15 @@ from cls_env.identification import (
     set_membership_pui_windowed,
 )
 
-MASS, STIFF, TS = 100.0, 170.0, 0.01
+TS = 0.01
 E_BOUND, N_BOUND = 0.055, 5e-6
-
-
-def continuous_data(c: float, n_fine: int, seed: int, h: float = 0.001, band=(0.05, 0.5)):
-    """Exact (FOH) response at 1 ms to a band-limited force; quantised position, noisy force."""
-    rng = np.random.default_rng(seed)
-    sos = signal.butter(2, list(band), btype="bandpass", fs=1 / h, output="sos")
-    w = signal.sosfilt(sos, rng.standard_normal(n_fine + 20000))[20000:]
-    force = 20.0 * w / np.abs(w).max()
-    sysd = signal.cont2discrete(([1.0], [MASS, c, STIFF]), h, method="foh")
-    x = signal.dlsim((np.squeeze(sysd[0]), sysd[1], h), force)[1].ravel()
-    x_meas = np.round(x / 1e-5) * 1e-5
-    f_meas = np.round((force + rng.uniform(-0.05, 0.05, n_fine)) / 0.01) * 0.01
-    return x_meas, f_meas, x
+#: the excitation of these tests: 0.05-0.5 Hz, filter transient of 20 s discarded
+SLOW_BAND = dict(band=(0.05, 0.5), warmup=20000)
 
 
 @pytest.mark.parametrize("c", [14.64 / 0.033, 14.64 / 0.3], ids=["setting0.033", "setting0.3"])
 def test_per_sample_bound_covers_the_true_euler_error_and_tightens_the_puis(c):
-    x1, f1, x_true = continuous_data(c, 8000, seed=3)
+    x1, f1, _, x_true = continuous_data(c, 8000, seed=3, **SLOW_BAND)
     x, f, ts = decimate_samples(x1, f1, 0.001, TS)
     E, N = 1.5 * E_BOUND, 1.5 * N_BOUND
     # true equation error of (3) at the true parameters: noise-free position, measured force
@@ -76,7 +65,7 @@ def test_per_sample_bound_covers_the_true_euler_error_and_tightens_the_puis(c):
 
 def test_windowed_pui_accepts_a_per_sample_bound():
     c = 14.64 / 0.2
-    x1, f1, _ = continuous_data(c, 12000, seed=5)
+    x1, f1, _, _ = continuous_data(c, 12000, seed=5, **SLOW_BAND)
     x, f, ts = decimate_samples(x1, f1, 0.001, TS)
     E, N = 1.5 * E_BOUND, 1.5 * N_BOUND
     D_k = estimate_model_mismatch(f, ts, MASS, c, STIFF, per_sample=True, force_bound_N=E)
@@ -87,7 +76,7 @@ def test_windowed_pui_accepts_a_per_sample_bound():
 
 
 def test_per_sample_bound_rejects_bad_shapes_and_values():
-    x1, f1, _ = continuous_data(14.64 / 0.1, 3000, seed=1)
+    x1, f1, _, _ = continuous_data(14.64 / 0.1, 3000, seed=1, **SLOW_BAND)
     x, f, ts = decimate_samples(x1, f1, 0.001, TS)
     with pytest.raises(ValueError, match="shape"):
         set_membership_pui(x, f, ts, E_BOUND, N_BOUND, np.full(x.size, 1e-7))
