@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -19,7 +20,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["RealtimeReport", "run_realtime", "reduce_timer_slack"]
+__all__ = ["RealtimeReport", "run_realtime", "reduce_timer_slack", "pin_process", "two_cpus"]
 
 _PR_SET_TIMERSLACK = 29
 
@@ -33,6 +34,41 @@ def reduce_timer_slack(ns: int = 1000) -> bool:
         return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
     except (OSError, AttributeError):
         return False
+
+
+def two_cpus() -> tuple[int, int] | None:
+    """Two distinct CPUs this process may run on (the first and the last it is allowed), or
+    None where there are fewer or the OS does not let a process choose (not Linux)."""
+    if not hasattr(os, "sched_getaffinity"):
+        return None
+    cpus = sorted(os.sched_getaffinity(0))
+    return (cpus[0], cpus[-1]) if len(cpus) >= 2 else None
+
+
+def pin_process(pid: int, cpu: int | set[int]) -> bool:
+    """Restrict every thread of process ``pid`` (0: this one) to ``cpu`` (a CPU number or a
+    set of them, e.g. the mask to restore); True if done.
+
+    A real-time loop and its peer (the CLS2Sim server) on one core each do not preempt each
+    other, and each finds its cache warm. Threads started later inherit the mask of the
+    thread that starts them. Linux only (``/proc/<pid>/task``); elsewhere a no-op.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        return False
+    task_dir = f"/proc/{pid or os.getpid()}/task"
+    try:
+        tids = [int(t) for t in os.listdir(task_dir)]
+    except OSError:
+        return False
+    mask = {cpu} if isinstance(cpu, int) else set(cpu)
+    done = False
+    for tid in tids:
+        try:
+            os.sched_setaffinity(tid, mask)
+            done = True
+        except OSError:  # a thread that has just ended, or not permitted
+            pass
+    return done
 
 
 @dataclass(frozen=True)

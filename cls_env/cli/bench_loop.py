@@ -3,7 +3,11 @@
 With ``--backend emulator`` each period is the host loop on the in-process emulator (drive
 model + emulator + gearing + aircraft); with ``--backend udp`` the emulator answers over
 the CLS2Sim protocol from a server in a separate process (started here unless ``--port``
-names a running one; a server thread would share this process's GIL).
+names a running one; a server thread would share this process's GIL). Where the machine
+lets a process choose its CPUs (Linux, at least two allowed), the loop and the local server
+run pinned to one core each (``pin=False`` / ``--no-pin``: wherever the OS puts them): on
+the 2-core reference machine that is the issue's "one core per process", and it keeps the
+two processes from preempting each other.
 """
 
 from __future__ import annotations
@@ -24,11 +28,12 @@ def run_bench_loop(
     out: str | None = None,
     json_out: bool = False,
     message_id: bool = True,
+    pin: bool = True,
 ) -> dict:
     from cls_env.aircraft import HeaveModel
     from cls_env.gearing import Gearing
     from cls_env.host import ClsHost, HostSettings
-    from cls_env.realtime import run_realtime
+    from cls_env.realtime import pin_process, run_realtime, two_cpus
     from hardware.emulator import EmulatorBackend
     from hardware.params import EmulatorConfig, default_gravity_table
 
@@ -36,6 +41,9 @@ def run_bench_loop(
         raise ValueError(f"seconds must be in (0, 3600], got {seconds!r}")
     cfg = EmulatorConfig()
     server = None
+    cpus = two_cpus() if pin else None
+    old_affinity = os.sched_getaffinity(0) if cpus else None
+    pinned: dict[str, int] = {}
     if backend == "emulator":
         be = EmulatorBackend(cfg, np.random.default_rng(0))
     elif backend == "udp":
@@ -46,6 +54,8 @@ def run_bench_loop(
         if port is None:
             server = run_server_process(ServerConfig(port=0, lockstep=False, message_id=message_id))
             port = server.port
+            if cpus and pin_process(server.process.pid, cpus[1]):
+                pinned["server"] = cpus[1]
         be = Cls2SimBackend(
             host, port, message_id=message_id, damping_ids=DEFAULT_DAMPING_IDS,
             travel_rad=math.asin(cfg.profile.half_travel_m / cfg.lever.frp_radius_m),
@@ -54,6 +64,8 @@ def run_bench_loop(
     else:
         raise ValueError(f"backend must be 'emulator' or 'udp', got {backend!r}")
     try:
+        if cpus and pin_process(0, cpus[0]):
+            pinned["loop"] = cpus[0]
         gearing = Gearing.from_geometry(cfg.lever.frp_radius_m)
         hostloop = ClsHost(
             be, gearing, HostSettings(cfg.profile), *default_gravity_table(cfg.profile.travel_mm)
@@ -69,7 +81,7 @@ def run_bench_loop(
 
         n = int(round(seconds / be.control_period_s))
         rep = run_realtime(work, n, be.control_period_s, warmup_periods=500)
-        result = {"backend": backend, **rep.summary()}
+        result = {"backend": backend, **rep.summary(), "pinned_cpus": pinned}
         if backend == "udp":
             st = be.stats.as_dict()
             result["link"] = st
@@ -85,11 +97,15 @@ def run_bench_loop(
         be.close()
         if server is not None:
             server.stop()
+        if old_affinity is not None and "loop" in pinned:
+            pin_process(0, old_affinity)
     if json_out:
         print(json.dumps(result))
     else:
         print(f"cls-env bench-loop ({backend}, {seconds:g} s at {1 / be.control_period_s:.0f} Hz)")
         print(rep.text())
+        if pinned:
+            print(f"  pinned to CPUs: {pinned}")
         if backend == "udp":
             print(f"  link: {result['link']}")
         if "histogram" in result:
@@ -106,10 +122,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-message-id", action="store_true", help="CLS2Sim without the message identifier option"
     )
+    p.add_argument(
+        "--no-pin", action="store_true", help="do not pin the loop and the local server to one core each"
+    )
     p.add_argument("--out", default=None, help="directory for the histogram PNG")
     p.add_argument("--json", action="store_true")
     p.set_defaults(
         func=lambda a: (
-            run_bench_loop(a.backend, a.seconds, a.host, a.port, a.out, a.json, not a.no_message_id) and 0
+            run_bench_loop(
+                a.backend, a.seconds, a.host, a.port, a.out, a.json, not a.no_message_id, not a.no_pin
+            )
+            and 0
         )
     )

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cls_env.cli.bench_loop import run_bench_loop
-from cls_env.realtime import run_realtime
+from cls_env.realtime import pin_process, run_realtime, two_cpus
 
 
 def test_schedule_is_absolute_and_reports_percentiles():
@@ -43,6 +43,46 @@ def test_bench_loop_runs_on_the_emulator(tmp_path):
 
 @pytest.mark.slow
 def test_bench_loop_runs_over_udp_with_a_server_process():
+    import os
+
+    before = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     res = run_bench_loop("udp", seconds=1.0, json_out=True)
     assert res["link"]["exchanges"] >= 1000
     assert res["link"]["received"] > 0
+    if two_cpus() is not None:  # one core each, and this process's mask given back
+        assert res["pinned_cpus"] == {"server": two_cpus()[1], "loop": two_cpus()[0]}
+        assert os.sched_getaffinity(0) == before
+
+
+needs_two_cpus = pytest.mark.skipif(two_cpus() is None, reason="needs Linux and two allowed CPUs")
+
+
+@needs_two_cpus
+def test_pin_process_restricts_every_thread_and_restores():
+    import os
+    import threading
+
+    before = os.sched_getaffinity(0)
+    cpu = two_cpus()[1]
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait, daemon=True)
+    t.start()  # a thread that exists before the pinning
+    try:
+        assert pin_process(0, cpu)
+        for tid in os.listdir(f"/proc/{os.getpid()}/task"):
+            assert os.sched_getaffinity(int(tid)) == {cpu}
+    finally:
+        assert pin_process(0, before)
+        stop.set()
+        t.join()
+    assert os.sched_getaffinity(0) == before
+
+
+def test_two_cpus_are_distinct_allowed_cpus():
+    import os
+
+    pair = two_cpus()
+    if pair is None:
+        assert not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2
+    else:
+        assert pair[0] != pair[1] and set(pair) <= os.sched_getaffinity(0)
