@@ -122,6 +122,31 @@ def test_invalid_commands_raise_and_send_nothing(server):
     c.close()
 
 
+def test_commands_are_checked_every_period_although_their_wire_values_are_cached(server):
+    """The client validates and converts the commands only when one other than the force
+    offset changed; an invalid value must still be caught in every period, unsent."""
+    c = client(server.port)
+    c.reset()
+    c.exchange(Commands(force_offset_Nm=0.5))
+    sent = c.stats.sent
+    # same cached settings, bad force offset
+    for bad in (float("nan"), float("inf"), "1.0"):
+        with pytest.raises(ValueError, match="force_offset_Nm must be a finite number"):
+            c.exchange(Commands(force_offset_Nm=bad))
+    # a changed setting after the cache: validated again
+    with pytest.raises(ValueError, match="scale_percent"):
+        c.exchange(Commands(force_offset_Nm=0.5, scale_percent=101.0))
+    with pytest.raises(ValueError, match="friction_setting"):
+        c.exchange(Commands(force_offset_Nm=0.5, friction_setting=float("nan")))
+    assert c.stats.sent == sent
+    # and a valid change goes out converted from the new commands, not the cached ones
+    c.exchange(Commands(force_offset_Nm=0.5, scale_percent=50.0))
+    assert server.commands.scale_percent == pytest.approx(50.0, abs=0.5)
+    c.exchange(Commands(force_offset_Nm=-1.0, scale_percent=50.0))
+    assert server.commands.force_offset_Nm == pytest.approx(-1.0, abs=1e-3)
+    c.close()
+
+
 def test_damping_is_not_sent_unless_its_ids_are_configured(server):
     c = client(server.port, damping_ids=None)
     c.reset()
@@ -345,3 +370,15 @@ def test_stale_and_foreign_replies_are_dropped_and_counted():
     finally:
         intruder.close()
         peer.close()
+
+
+@pytest.mark.parametrize("busy_wait", [True, False])
+def test_polling_and_blocking_reply_waits_give_the_same_periods(mid_server, busy_wait):
+    """``busy_wait`` changes how the client waits for a reply, not what it receives."""
+    c = client(mid_server.port, message_id=True, busy_wait=busy_wait)
+    c.reset()
+    seen = [c.exchange(Commands(force_offset_Nm=0.1 * k), hand_torque_Nm=0.05) for k in range(20)]
+    assert all(m.fresh for m in seen)
+    assert seen[-1].hinge_angle_rad == pytest.approx(mid_server.measurement.hinge_angle_rad, rel=1e-6)
+    assert c.stats.lost == 0 and c.stats.sent == c.stats.received
+    c.close()
