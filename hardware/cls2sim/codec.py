@@ -331,6 +331,16 @@ _U32 = struct.Struct("<I")
 _U16 = struct.Struct("<H")
 _HEAD = struct.Struct("<III")
 
+# Command codes as plain ints for the request parser: an ``IdTable`` attribute lookup
+# goes through ``__getattr__`` (a failed normal lookup first), which costs about a
+# microsecond each on a slow interpreter, and the parser needed several per request.
+_CMD_EXTERNAL = frozenset((COMMANDS.external_single.id, COMMANDS.external_dual.id))
+_CMD_PROFILE = COMMANDS.profile_control.id
+_CMD_SETTINGS = COMMANDS.settings.id
+_CMD_DATA_READ = COMMANDS.data_read.id
+_CMD_OVERRIDE = COMMANDS.override_control.id
+_PROFILE_HEAD = struct.Struct("<IB")
+
 
 def value_size(spec: ItemSpec) -> int:
     """Size in bytes of the value of ``spec`` (see :attr:`ItemSpec.size`)."""
@@ -630,7 +640,7 @@ def _parse_body(body: bytes, msg_id: int | None, table: IdTable) -> Request:
             "a 4-byte command word"
         )
     cmd = _U32.unpack_from(body)[0]
-    if cmd in (COMMANDS.external_single.id, COMMANDS.external_dual.id):
+    if cmd in _CMD_EXTERNAL:
         spec = COMMANDS.by_id(cmd)
         want = 4 + spec.size
         if n != want:
@@ -639,12 +649,12 @@ def _parse_body(body: bytes, msg_id: int | None, table: IdTable) -> Request:
                 f"Int32[{spec.count}] forces), got {n}"
             )
         return ExternalControl(struct.unpack_from("<" + spec.fmt, body, 4), msg_id)
-    if cmd == COMMANDS.profile_control.id:
+    if cmd == _CMD_PROFILE:
         if n < 9:
             raise Cls2SimParseError(
                 f"profile control must be at least 9 bytes (command, sub-command, name length), got {n}"
             )
-        sub, ln = struct.unpack_from("<IB", body, 4)
+        sub, ln = _PROFILE_HEAD.unpack_from(body, 4)
         if sub != PROFILE_SELECT_BY_NAME:
             raise Cls2SimParseError(
                 f"profile control sub-command 0x{sub:X} unknown; expected "
@@ -668,7 +678,7 @@ def _parse_body(body: bytes, msg_id: int | None, table: IdTable) -> Request:
             f"command 0x{cmd:02X} needs at least 12 bytes (command, axis mask, sub-ID), got {n}"
         )
     _, mask, sub = _HEAD.unpack_from(body)
-    if cmd == COMMANDS.settings.id:
+    if cmd == _CMD_SETTINGS:
         spec = table.by_id(sub)
         want = 12 + spec.size
         if n != want:
@@ -681,9 +691,9 @@ def _parse_body(body: bytes, msg_id: int | None, table: IdTable) -> Request:
         raise Cls2SimParseError(
             f"command 0x{cmd:02X} ({COMMANDS.by_id(cmd).name}) must be exactly 12 bytes, got {n}"
         )
-    if cmd == COMMANDS.data_read.id:
+    if cmd == _CMD_DATA_READ:
         return DataRead(mask, sub, msg_id)
-    if cmd == COMMANDS.override_control.id:
+    if cmd == _CMD_OVERRIDE:
         return OverrideControl(mask, sub, msg_id)
     return StateControl(mask, sub, msg_id)
 
