@@ -63,6 +63,7 @@ import math
 import multiprocessing as mp
 import select
 import socket
+import struct
 import threading
 import time
 from collections import Counter, deque
@@ -294,6 +295,20 @@ class _Reject(Exception):
 
 _DEFAULT_COMMANDS = Commands()
 
+# Precompiled layouts of the fast path (see Cls2SimServer._handle_fast): the request
+# header with and without the message id, the Int32 value of a settings write, and the
+# replies (length u16, [msg_id u32], status u8, [node u16, value]) exactly as
+# codec.pack_status_reply / codec.pack_data_reply frame them.
+_REQ_HEAD = struct.Struct("<III")
+_REQ_HEAD_ID = struct.Struct("<IIII")
+_I32 = struct.Struct("<i")
+_STATUS_OK_NO_ID = codec.pack_status_reply()
+_STATUS_ID = struct.Struct("<HIB")
+_DATA_I32 = struct.Struct("<HBHi")
+_DATA_I32_ID = struct.Struct("<HIBHi")
+_DATA_F32 = struct.Struct("<HBHf")
+_DATA_F32_ID = struct.Struct("<HIBHf")
+
 
 class Cls2SimServer:
     """UDP server of the CLS2Sim protocol backed by an in-process emulated collective.
@@ -334,12 +349,17 @@ class Cls2SimServer:
         self._backend: Backend | None = None
         self._profile = get_profile(self.config.profile)
         self._init_model_state()
+        self._fast_path = True  # private switch: False sends everything the general way
+        self._init_fast_path()
 
     # ------------------------------------------------------------------ model state
     def _init_model_state(self) -> None:
         self._settings: dict[int, Any] = {}
         self._overrides: set[int] = set()
         self._commands = _DEFAULT_COMMANDS
+        # The last ``_commands`` that passed Commands.validate against the current
+        # backend's travel (None: unknown); the fast force-offset write relies on it.
+        self._commands_validated: Commands | None = None
         self._damping_pending = (
             _DEFAULT_COMMANDS.damping_numerator,
             _DEFAULT_COMMANDS.damping_denominator,
@@ -368,6 +388,7 @@ class Cls2SimServer:
             cal = replace(base, travel_rad=backend.travel_rad)
         self._backend, self._measurement, self._calibration = backend, m, cal
         self._profile = profile
+        self._commands_validated = None  # the travel may have changed
 
     @property
     def backend(self) -> Backend:
@@ -701,12 +722,147 @@ class Cls2SimServer:
     def handle(self, datagram: bytes) -> bytes | None:
         """Answer one request datagram; None means no reply (dropped, counted).
 
-        This is the whole protocol logic, callable without sockets (tests do).
+        This is the whole protocol logic, callable without sockets (tests do). The
+        requests a client sends every control period take :meth:`_handle_fast`; anything
+        it does not accept goes the general way (:meth:`_handle_general`).
         """
-        cfg = self.config
         self.counters["received"] += 1
-        if cfg.record_requests:
+        if self.config.record_requests:
             self.requests.append(bytes(datagram))
+        if self._fast_path and len(datagram) in self._fast_lengths:
+            reply = self._handle_fast(datagram)
+            if reply is not None:
+                return reply
+        return self._handle_general(datagram)
+
+    # -- fast path ------------------------------------------------------------------
+    # A client sends three requests every control period: the force-offset write and
+    # the force and position reads. Through the general path (parse into a dataclass,
+    # isinstance dispatch, IdTable lookups, dataclasses.replace, the full
+    # Commands.validate, generic reply packing) each took 17-40 us on a slow interpreter.
+    # The fast path recognises exactly these well-formed shapes by (command, sub-ID),
+    # exact length and the collective-only mask, and answers them with precompiled
+    # structs. It is equivalent to the general path: same reply bytes, state changes and
+    # counters. Whatever it does not accept (another length, mask, ID or mode, a value the
+    # shortcut cannot vouch for, no backend yet) it leaves untouched and returns None,
+    # and handle() then runs the general path, which makes every error reply.
+
+    def _init_fast_path(self) -> None:
+        """Precompute the hot request shapes for this configuration (config is frozen)."""
+        cfg = self.config
+        head = 4 if cfg.message_id else 0
+        self._read_len = head + 12  # 0xD0: [id] cmd mask sub
+        self._write_i32_len = head + 16  # 0xCE with an Int32 value
+        self._node_id = cfg.node_id
+        self._force_offset_id = self._table.force_offset.id
+        assert self._table.force_offset.fmt == "i", "fast force-offset write assumes an Int32 value"
+        handlers: dict[tuple[int, int], Callable[[Cls2SimServer, bytes, int | None], bytes | None]] = {}
+        if cfg.mode == "v2":  # external mode refuses settings; data reads are rare there
+            handlers = {
+                (COMMANDS.settings.id, self._force_offset_id): Cls2SimServer._fast_force_offset,
+                (COMMANDS.data_read.id, DATA.position.id): Cls2SimServer._fast_read_position,
+                (COMMANDS.data_read.id, DATA.force.id): Cls2SimServer._fast_read_force,
+                (COMMANDS.data_read.id, DATA.force_normalised.id): Cls2SimServer._fast_read_force_normalised,
+            }
+        self._fast_handlers = handlers
+        # A datagram over max_datagram is an error: leave it to the general path.
+        lengths = (self._read_len, self._write_i32_len) if handlers else ()
+        self._fast_lengths = frozenset(n for n in lengths if n <= cfg.max_datagram)
+
+    def _handle_fast(self, datagram: bytes) -> bytes | None:
+        """The reply to a hot request, or None (nothing done) to use the general path."""
+        if self.config.message_id:
+            msg_id, cmd, mask, sub = _REQ_HEAD_ID.unpack_from(datagram)
+        else:
+            cmd, mask, sub = _REQ_HEAD.unpack_from(datagram)
+            msg_id = None
+        fn = self._fast_handlers.get((cmd, sub))
+        if fn is None or mask != self._collective:
+            return None
+        with self._lock:
+            if self._backend is None or self._measurement is None:  # general path decides
+                return None
+            reply = fn(self, datagram, msg_id)
+            if reply is not None:
+                self._last_request = time.monotonic()
+                self._safe = False
+                self.counters["ok"] += 1
+            return reply
+
+    def _fast_force_offset(self, datagram: bytes, msg_id: int | None) -> bytes | None:
+        """0xCE force offset: what :meth:`_apply_setting` does, without its generic checks.
+
+        Only the offset changes, so the new commands are valid whenever the current ones
+        passed Commands.validate (tracked by identity in ``_commands_validated``) and the
+        offset is finite; otherwise the general path decides.
+        """
+        if len(datagram) != self._write_i32_len:
+            return None
+        c = self._commands
+        if c is not self._commands_validated:
+            return None
+        value = _I32.unpack_from(datagram, self._write_i32_len - 4)[0]
+        torque = self._calibration.units_to_torque(value)
+        if not math.isfinite(torque):
+            return None
+        new_c = Commands(
+            friction_setting=c.friction_setting,
+            damping_numerator=c.damping_numerator,
+            damping_denominator=c.damping_denominator,
+            scale_percent=c.scale_percent,
+            force_offset_Nm=torque,
+            trim_rad=c.trim_rad,
+            move_back=c.move_back,
+        )
+        self._settings[self._force_offset_id] = value
+        self._commands = self._commands_validated = new_c
+        if msg_id is None:
+            return _STATUS_OK_NO_ID
+        return _STATUS_ID.pack(5, msg_id, codec.STATUS_OK)
+
+    def _fast_read_position(self, datagram: bytes, msg_id: int | None) -> bytes | None:
+        """0xD0 position (Float): the lock-step and retry logic of :meth:`_data_read`."""
+        if len(datagram) != self._read_len:
+            return None
+        lockstep = self.config.lockstep
+        if lockstep:
+            if self.config.message_id and msg_id == self._last_lockstep_id and self._last_lockstep_reply:
+                self.counters["lockstep_repeats"] += 1
+                return self._last_lockstep_reply
+            self._step_locked()
+        p = self._calibration.angle_to_norm(self._measurement.hinge_angle_rad)
+        reply = self._pack_f32_reply(msg_id, p)
+        if lockstep:
+            self._last_lockstep_id, self._last_lockstep_reply = msg_id, reply
+        return reply
+
+    def _fast_read_force(self, datagram: bytes, msg_id: int | None) -> bytes | None:
+        """0xD0 force (Int32 internal units), as :meth:`_data_read`."""
+        if len(datagram) != self._read_len:
+            return None
+        m = self._measurement
+        value = _sat32(m.hinge_torque_Nm / self._calibration.torque_Nm_per_unit)
+        if msg_id is None:
+            return _DATA_I32.pack(7, codec.STATUS_OK, self._node_id, value)
+        return _DATA_I32_ID.pack(11, msg_id, codec.STATUS_OK, self._node_id, value)
+
+    def _fast_read_force_normalised(self, datagram: bytes, msg_id: int | None) -> bytes | None:
+        """0xD0 normalised force (Float), as :meth:`_data_read`."""
+        if len(datagram) != self._read_len:
+            return None
+        m = self._measurement
+        return self._pack_f32_reply(msg_id, self._calibration.torque_to_force_norm(m.hinge_torque_Nm))
+
+    def _pack_f32_reply(self, msg_id: int | None, value: float) -> bytes:
+        """A one-record Float data reply, byte for byte as codec.pack_data_reply."""
+        if msg_id is None:
+            return _DATA_F32.pack(7, codec.STATUS_OK, self._node_id, value)
+        return _DATA_F32_ID.pack(11, msg_id, codec.STATUS_OK, self._node_id, value)
+
+    # -- general path ---------------------------------------------------------------
+    def _handle_general(self, datagram: bytes) -> bytes | None:
+        """Parse, validate and answer any datagram (the reference for the fast path)."""
+        cfg = self.config
         head = 4 if cfg.message_id else 0
         if len(datagram) < head + 4:
             self.counters["dropped_malformed"] += 1
@@ -900,6 +1056,8 @@ class Cls2SimServer:
                 raise _Reject(bad, f"{spec.name}={value!r} rejected: {e}") from None
         # commit (nothing above has changed state)
         self._settings[sid] = value
+        if new_c is not c:
+            self._commands_validated = new_c  # validated just above
         self._commands = new_c
         self._damping_pending = damping
         self._ap_enable, self._ap_position = ap_enable, ap_position
