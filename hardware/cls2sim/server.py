@@ -360,6 +360,7 @@ class Cls2SimServer:
         # The last ``_commands`` that passed Commands.validate against the current
         # backend's travel (None: unknown); the fast force-offset write relies on it.
         self._commands_validated: Commands | None = None
+        self._effective: tuple[Commands, float, Calibration, Commands] | None = None
         self._damping_pending = (
             _DEFAULT_COMMANDS.damping_numerator,
             _DEFAULT_COMMANDS.damping_denominator,
@@ -560,13 +561,29 @@ class Cls2SimServer:
 
     # ------------------------------------------------------------------ stepping
     def _effective_commands(self) -> Commands:
+        """The commands with the autopilot applied.
+
+        With the autopilot on this returns the same object for as long as the commands,
+        the autopilot position and the calibration are unchanged: backends cache the
+        loaded commands by identity (the emulator re-validates and rebuilds its command
+        vector for every new object), so a fresh equal object every period costs for
+        nothing.
+        """
         c = self._commands
-        if self._ap_enable:
-            c = replace(c, trim_rad=self.calibration.norm_to_angle(self._ap_position), move_back=True)
-        return c
+        if not self._ap_enable:
+            return c
+        cal = self.calibration
+        e = self._effective
+        if e is not None and e[0] is c and e[1] == self._ap_position and e[2] is cal:
+            return e[3]
+        eff = replace(c, trim_rad=cal.norm_to_angle(self._ap_position), move_back=True)
+        self._effective = (c, self._ap_position, cal, eff)
+        return eff
 
     def _step_locked(self) -> None:
-        backend = self.backend
+        backend = self._backend
+        if backend is None:
+            backend = self.backend
         try:
             self._measurement = backend.exchange(self._effective_commands(), self._hand_torque_Nm)
         except Exception:  # the model must not take the server down; report a fault
@@ -578,19 +595,28 @@ class Cls2SimServer:
 
     def _realtime_loop(self) -> None:
         ts = self.control_period_s
-        t0 = time.perf_counter()
+        max_lag = self.config.max_lag_periods * ts
+        # Bound once: the loop runs at the control rate and attribute lookups add up.
+        stopped, lock, step, check_watchdog = (
+            self._stop.is_set,
+            self._lock,
+            self._step_locked,
+            self._check_watchdog,
+        )
+        perf, mono, sleep = time.perf_counter, time.monotonic, time.sleep
+        t0 = perf()
         k = 0
-        while not self._stop.is_set():
+        while not stopped():
             k += 1
             target = t0 + k * ts
-            delay = target - time.perf_counter()
+            delay = target - perf()
             if delay > 0:
-                time.sleep(delay)
-            with self._lock:
-                self._check_watchdog(time.monotonic())
-                self._step_locked()
-            lag = time.perf_counter() - (t0 + k * ts)
-            if lag > self.config.max_lag_periods * ts:
+                sleep(delay)
+            with lock:
+                check_watchdog(mono())
+                step()
+            lag = perf() - (t0 + k * ts)
+            if lag > max_lag:
                 skipped = int(lag / ts)
                 self.counters["overruns"] += skipped
                 k += skipped

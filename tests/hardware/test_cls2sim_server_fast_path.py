@@ -215,3 +215,26 @@ def test_random_sequences_of_hot_and_malformed_requests_agree(picks, ids, offset
             d[16:20] = struct.pack("<i", offsets[i] // 1000)  # keep the lever in range
         seq.append(bytes(d))
     same(fast, general, seq)
+
+
+def test_autopilot_commands_are_one_object_while_nothing_changes():
+    """The backend caches loaded commands by identity: with the autopilot on, every
+    period must not hand it a fresh (equal) object, and any change must show."""
+    fast, general = pair(message_id=True)
+    t = fast._table
+    w = lambda name, v, k: codec.pack_settings_write(8, getattr(t, name).id, v, msg_id=k, table=t)  # noqa: E731
+    same(fast, general, [w("autopilot_enable", 1, 1), w("autopilot_position", -0.5, 2)])
+    fast.step(1)
+    first = fast.backend.last_commands
+    fast.step(5)
+    assert fast.backend.last_commands is first
+    assert first.trim_rad == pytest.approx(-0.5 * fast.backend.travel_rad) and first.move_back
+    general.step(6)
+    for d in (w("autopilot_position", 0.25, 3), w("force_offset", 40, 4)):
+        same(fast, general, [d])
+        fast.step(1)
+        general.step(1)
+        assert fast.backend.last_commands is not first
+        assert fast.backend.last_commands == general.backend.last_commands == general.commands
+        assert state(fast) == state(general)
+        first = fast.backend.last_commands
