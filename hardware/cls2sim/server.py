@@ -1003,9 +1003,11 @@ class Cls2SimServer:
         self._measurement = self.backend.reset(seed=self.config.seed, hinge_angle_rad=angle)
         if old is not None:
             old.close()
-        hand = self._hand_torque_Nm
+        hand, m = self._hand_torque_Nm, self._measurement
         self._init_model_state()
-        self._hand_torque_Nm = hand
+        # Keep the new backend's reset measurement: without it a data read before the
+        # next step failed an assertion (and would have ended the serve loop).
+        self._hand_torque_Nm, self._measurement = hand, m
 
     # -- settings -----------------------------------------------------------------
     def _apply_setting(self, sid: int, value: Any) -> None:

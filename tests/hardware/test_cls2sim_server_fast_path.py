@@ -172,6 +172,8 @@ def test_state_changed_elsewhere_is_seen_by_the_fast_write():
         *hot(t, 10),
         w("autopilot_position", 0.5, 11),
         *hot(t, 12),
+        codec.pack_profile_select("classic", msg_id=13),
+        *hot(t, 14),
         w("move_back_enable", 0, 15),
         *hot(t, 16),
     ]
@@ -238,3 +240,15 @@ def test_autopilot_commands_are_one_object_while_nothing_changes():
         assert fast.backend.last_commands == general.backend.last_commands == general.commands
         assert state(fast) == state(general)
         first = fast.backend.last_commands
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_data_reads_right_after_a_profile_select_are_answered(lockstep):
+    """Regression: the profile switch dropped the measurement, so a read before the next
+    step raised AssertionError out of handle() (ending the serve loop)."""
+    fast, general = pair(message_id=True, lockstep=lockstep)
+    t = fast._table
+    reads = [codec.pack_data_read(8, i, msg_id=5) for i in (0x10, 0x11, 0x12, 0x20, 0x21)]
+    same(fast, general, [codec.pack_profile_select("classic", msg_id=4), *reads, *hot(t, 6)])
+    rep = codec.parse_data_reply(fast.handle(codec.pack_data_read(8, 0x21, msg_id=7)), 0x21, message_id=True)
+    assert rep.status == 0 and len(rep.records) == 1
