@@ -820,7 +820,10 @@ class Cls2SimServer:
 
         Only the offset changes, so the new commands are valid whenever the current ones
         passed Commands.validate (tracked by identity in ``_commands_validated``) and the
-        offset is finite; otherwise the general path decides.
+        offset is finite; otherwise the general path decides. An unchanged offset (a
+        client sends it every period) keeps the current, equal Commands object, so that
+        the backend's command cache, keyed on identity, still hits (6 us per emulator
+        step).
         """
         if len(datagram) != self._write_i32_len:
             return None
@@ -831,17 +834,18 @@ class Cls2SimServer:
         torque = self._calibration.units_to_torque(value)
         if not math.isfinite(torque):
             return None
-        new_c = Commands(
-            friction_setting=c.friction_setting,
-            damping_numerator=c.damping_numerator,
-            damping_denominator=c.damping_denominator,
-            scale_percent=c.scale_percent,
-            force_offset_Nm=torque,
-            trim_rad=c.trim_rad,
-            move_back=c.move_back,
-        )
+        if not _identical(torque, c.force_offset_Nm):
+            c = Commands(
+                friction_setting=c.friction_setting,
+                damping_numerator=c.damping_numerator,
+                damping_denominator=c.damping_denominator,
+                scale_percent=c.scale_percent,
+                force_offset_Nm=torque,
+                trim_rad=c.trim_rad,
+                move_back=c.move_back,
+            )
         self._settings[self._force_offset_id] = value
-        self._commands = self._commands_validated = new_c
+        self._commands = self._commands_validated = c
         if msg_id is None:
             return _STATUS_OK_NO_ID
         return _STATUS_ID.pack(5, msg_id, codec.STATUS_OK)
@@ -1159,6 +1163,11 @@ class Cls2SimServer:
 
 def _sat32(x: float) -> int:
     return int(max(-(2**31), min(2**31 - 1, round(x))))
+
+
+def _identical(a: float, b: float) -> bool:
+    """Same number, same type, same sign of zero: replacing one by the other is invisible."""
+    return a == b and type(a) is type(b) and math.copysign(1.0, a) == math.copysign(1.0, b)
 
 
 # --------------------------------------------------------------------------------------

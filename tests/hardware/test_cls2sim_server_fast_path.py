@@ -252,3 +252,16 @@ def test_data_reads_right_after_a_profile_select_are_answered(lockstep):
     same(fast, general, [codec.pack_profile_select("classic", msg_id=4), *reads, *hot(t, 6)])
     rep = codec.parse_data_reply(fast.handle(codec.pack_data_read(8, 0x21, msg_id=7)), 0x21, message_id=True)
     assert rep.status == 0 and len(rep.records) == 1
+
+
+def test_an_unchanged_force_offset_keeps_the_commands_object():
+    """The client writes the offset every period; an unchanged value must not hand the
+    backend a new (equal) Commands object, which would defeat its identity cache."""
+    fast, general = pair(message_id=True)
+    t = fast._table
+    same(fast, general, hot(t, 1, offset=250))
+    c = fast._commands
+    same(fast, general, hot(t, 2, offset=250) + hot(t, 3, offset=250))
+    assert fast._commands is c and fast.backend.last_commands is c
+    same(fast, general, hot(t, 4, offset=0) + hot(t, 5, offset=0))
+    assert fast._commands is not c and fast._commands.force_offset_Nm == 0.0
