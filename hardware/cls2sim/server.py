@@ -762,10 +762,11 @@ class Cls2SimServer:
         return self._handle_general(datagram)
 
     # -- fast path ------------------------------------------------------------------
-    # A client sends three requests every control period: the force-offset write and
-    # the force and position reads. Through the general path (parse into a dataclass,
-    # isinstance dispatch, IdTable lookups, dataclasses.replace, the full
-    # Commands.validate, generic reply packing) each took 17-40 us on a slow interpreter.
+    # A client sends three requests every control period: the force-offset write, the
+    # force read (0x20 or 0x21) and the position read (0x11). Through the general path
+    # (parse into a dataclass, isinstance dispatch, IdTable lookups, dataclasses.replace,
+    # the full Commands.validate, generic reply packing) each took 17-40 us on a slow
+    # interpreter.
     # The fast path recognises exactly these well-formed shapes by (command, sub-ID),
     # exact length and the collective-only mask, and answers them with precompiled
     # structs. It is equivalent to the general path: same reply bytes, state changes and
