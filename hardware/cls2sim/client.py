@@ -145,11 +145,13 @@ class Cls2SimBackend:
         period late re-anchors the schedule and is counted in ``stats.late_starts``. Turn
         it off only against a lock-step server, whose time the client itself drives.
     busy_wait:
-        Over UDP, wait for the replies by polling the non-blocking socket (default) instead
-        of sleeping in the kernel. The wait is at most the reply window of each period; on
-        a virtual machine waking a sleeping thread costs tens of microseconds per reply
-        (measured here: ~95 us less per three-datagram exchange, median 405 -> 310 us), and
-        a real-time host has its core to itself anyway. False frees the core while waiting.
+        Over UDP, wait for the replies by polling the non-blocking socket instead of
+        sleeping in the kernel (default False). The wait is at most the reply window of
+        each period; on a virtual machine waking a sleeping thread costs tens of
+        microseconds per reply (measured here: ~95 us less per three-datagram exchange).
+        Use it only when the host loop has a core to itself (``cls-env bench-loop`` pins
+        the loop and the server and turns it on): a spinning client that shares its core
+        with the server starves it (13 % missed deadlines unpinned, measured).
     transport:
         ``"udp"`` (default) or ``"tcp"``, framed as in :mod:`hardware.cls2sim.framing` (a
         project convention: confirm it on a real CLS2Sim before use there).
@@ -199,7 +201,7 @@ class Cls2SimBackend:
         pipeline: bool = True,
         transport: str = "udp",
         pace: bool = True,
-        busy_wait: bool = True,
+        busy_wait: bool = False,
         friction_id: Literal["friction_engineering", "friction"] = "friction_engineering",
         force_id: Literal["force_normalised", "force"] = "force_normalised",
         node_id: int | None = None,
