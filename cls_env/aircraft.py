@@ -71,6 +71,8 @@ import numpy as np
 from numba import njit
 from scipy.linalg import expm
 
+from hardware.noalloc import njit_noalloc
+
 __all__ = [
     "HeaveParams",
     "HeaveModel",
@@ -345,7 +347,7 @@ def heave_reset(
     state[S_THETA_CMD] = u
 
 
-@njit(cache=True)
+@njit_noalloc(cache=True)
 def heave_step(
     state: np.ndarray,
     delay_buf: np.ndarray,

@@ -29,10 +29,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from hardware.layout import layout as _layout
 from hardware.lookup import interp
+from hardware.noalloc import njit_noalloc
 
 __all__ = ["DriveParams", "DriveModel", "drive_step", "D", "DP"]
 
@@ -144,7 +144,7 @@ class DriveParams:
         return p
 
 
-@njit(cache=True)
+@njit_noalloc(cache=True)
 def drive_step(d, p, gx, gy, ftr, ptr_button, tb_up, tb_down, pos):
     """One control period of the drive model, in place on state ``d`` (layout ``D``).
 

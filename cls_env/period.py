@@ -14,12 +14,11 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
 from hardware.emulator import S as ES
 from hardware.emulator import command_vector, emulator_period
 from hardware.layout import layout as _layout
 from hardware.model_follower import spring_force
+from hardware.noalloc import njit_noalloc
 
 from .aircraft import S_H, S_W, heave_step
 from .drive_model import D, drive_step
@@ -94,7 +93,7 @@ HC = _layout(
 _SIG, _CMD, _HC, _D = SIG, CMD, HC, D
 
 
-@njit(cache=True)
+@njit_noalloc(cache=True)
 def host_pre(
     d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ftr, ptr, tb_up, tb_down, hinge_angle, cmd
 ):
@@ -111,7 +110,7 @@ def host_pre(
     cmd[_CMD.BP] = 1.0 if d[_D.BP] > 0.0 else 0.0
 
 
-@njit(cache=True)
+@njit_noalloc(cache=True)
 def reference_update(y, aux, rp, hc, x, v_meas, force, trim, gain, offset, dt):
     """The reference-force filter (``cls_env.reference_force``), in place on ``y`` (7 x 2).
 
@@ -168,7 +167,7 @@ def reference_update(y, aux, rp, hc, x, v_meas, force, trim, gain, offset, dt):
     return ref, band, y[0, 0], v, a
 
 
-@njit(cache=True)
+@njit_noalloc(cache=True)
 def host_post(
     d, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,
     hinge_angle, hinge_torque, hinge_rate, injected, fresh, hand_N, sig,
@@ -213,7 +212,7 @@ def host_post(
     sig[_SIG.measurement_fresh] = 1.0 if fresh else 0.0
 
 
-@njit(cache=True)
+@njit_noalloc(cache=True)
 def host_period_pre(
     d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ftr, ptr, tb_up, tb_down, hinge_angle, hand, cmd, ecmd
 ):  # fmt: skip
@@ -228,7 +227,7 @@ def host_period_pre(
     return lut(hand, g_force, g_torque) if hand != 0.0 else 0.0
 
 
-@njit(cache=True)
+@njit_noalloc(cache=True)
 def emulator_host_period(
     es, ep, eg_theta, eg_torque, ecmd, noise_f_k, noise_a_k,
     d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,
@@ -248,7 +247,7 @@ def emulator_host_period(
     )  # fmt: skip
 
 
-@njit(cache=True)
+@njit_noalloc(cache=True)
 def hand_force(hand_mode, u_hand, arm_m, arm_c, arm_k, fmax, sig):
     """The period's grip force (N): ``u_hand`` itself (``hand_mode`` 0), or the arm
     impedance pulling towards the hand position ``u_hand`` (1), from the last signals."""
@@ -259,7 +258,7 @@ def hand_force(hand_mode, u_hand, arm_m, arm_c, arm_k, fmax, sig):
     return u_hand
 
 
-@njit(cache=True)
+@njit_noalloc(cache=True)
 def aircraft_period(hs, hbuf, hp, gust_k, dt, sig, rec_k):
     """The heave model's period on the signals ``sig``; records ``sig`` into ``rec_k``."""
     heave_step(hs, hbuf, hp, sig[_SIG.collective_to_aircraft], gust_k, dt)
@@ -269,7 +268,7 @@ def aircraft_period(hs, hbuf, hp, gust_k, dt, sig, rec_k):
         rec_k[j] = sig[j]
 
 
-@njit(cache=True)
+@njit_noalloc(cache=True)
 def fused_agent_step(
     es, ep, eg_theta, eg_torque, ecmd, noise_f, noise_a,
     d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,

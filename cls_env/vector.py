@@ -36,8 +36,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numba import njit, prange
 
-from hardware.emulator import LANES, emulator_period_lanes
+from hardware.emulator import LANE_ROWS, LANES, lanes_period
 from hardware.emulator import S as ES
+from hardware.noalloc import njit_noalloc
 
 from .env import CLSCollectiveEnv, build_observation
 from .period import SIG, aircraft_period, hand_force, host_period_pre, host_post
@@ -48,9 +49,15 @@ __all__ = ["CLSCollectiveVectorEnv", "fused_batch_step", "NOISE_STEPS"]
 NOISE_STEPS = 64
 
 
-@njit(cache=True)
+@njit_noalloc(cache=True)
+def _copy_row(src, dst):
+    for j in range(src.shape[0]):
+        dst[j] = src[j]
+
+
+@njit_noalloc(cache=True)
 def _group_step(
-    rows, es, ep, eg_theta, eg_torque, ecmd, noise_f, noise_a,
+    rows, sb, cb, hb, hand, nfb, nab, w, es, ep, eg_theta, eg_torque, ecmd, noise_f, noise_a,
     d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,
     hs, hbuf, hp, gust,
     ftr, ptr, tb_up, tb_down, hand_mode, u_hand, arm_m, arm_c, arm_k, fmax,
@@ -58,18 +65,15 @@ def _group_step(
 ):  # fmt: skip
     """:func:`cls_env.period.fused_agent_step` for the rows ``rows`` (at most ``LANES``)
     side by side: per period, each row's host part (the same functions), then one call of
-    the lane kernel :func:`hardware.emulator.emulator_period_lanes` for all of them."""
+    the lane kernel :func:`hardware.emulator.lanes_period` for all of them. ``sb, cb, hb,
+    hand, nfb, nab`` (``rows.shape[0]`` rows each) and ``w`` are the caller's scratch: the
+    function allocates nothing, so that it runs without numba's reference counting
+    (:mod:`hardware.noalloc`), which in this loop would cost more than the host part."""
     m = rows.shape[0]
     n = rec.shape[1]
-    sb = np.empty((m, es.shape[1]))
-    cb = np.empty((m, ecmd.shape[1]))
-    hb = np.empty(m)
-    hand = np.empty(m)
-    nfb = np.empty((m, noise_f.shape[2]))
-    nab = np.empty(m)
-    for q in range(m):
-        sb[q, :] = es[rows[q]]
-        cb[q, :] = ecmd[rows[q]]
+    for q in range(m):  # element loops: a slice assignment may allocate a temporary
+        _copy_row(es[rows[q]], sb[q])
+        _copy_row(ecmd[rows[q]], cb[q])
     for k in range(n):
         for q in range(m):
             i = rows[q]
@@ -80,9 +84,9 @@ def _group_step(
                 d[i], dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ftr[i], ptr[i], tb_up[i], tb_down[i],
                 sb[q, ES.MEAS_TH], h, cmd[i], cb[q],
             )  # fmt: skip
-            nfb[q, :] = noise_f[i, o]
+            _copy_row(noise_f[i, o], nfb[q])
             nab[q] = noise_a[i, o]
-        emulator_period_lanes(sb, ep, eg_theta, eg_torque, cb, hb, nfb, nab)
+        lanes_period(w, sb, ep, eg_theta, eg_torque, cb, hb, nfb, nab)
         for q in range(m):
             i = rows[q]
             sq = sb[q]
@@ -92,8 +96,8 @@ def _group_step(
             )  # fmt: skip
             aircraft_period(hs[i], hbuf[i], hp, gust[i, offset[i] + k], dt, sig[i], rec[i, k])
     for q in range(m):
-        es[rows[q]] = sb[q]
-        ecmd[rows[q]] = cb[q]
+        _copy_row(sb[q], es[rows[q]])
+        _copy_row(cb[q], ecmd[rows[q]])
 
 
 @njit(cache=True, parallel=True)
@@ -121,8 +125,13 @@ def fused_batch_step(
                 m += 1
         if m == 0:
             continue
+        sb = np.empty((m, es.shape[1]))
+        cb = np.empty((m, ecmd.shape[1]))
+        nfb = np.empty((m, noise_f.shape[2]))
+        v = np.empty((3, m))
+        w = np.empty((LANE_ROWS, LANES))
         _group_step(
-            rows[:m], es, ep, eg_theta, eg_torque, ecmd, noise_f, noise_a,
+            rows[:m], sb, cb, v[0], v[1], nfb, v[2], w, es, ep, eg_theta, eg_torque, ecmd, noise_f, noise_a,
             d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,
             hs, hbuf, hp, gust,
             ftr, ptr, tb_up, tb_down, hand_mode, u_hand, arm_m, arm_c, arm_k, fmax,

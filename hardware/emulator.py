@@ -39,6 +39,7 @@ from .layout import layout as _layout
 from .lever import backlash_step, rigid_step
 from .lookup import lut
 from .model_follower import model_follower_step
+from .noalloc import njit_noalloc
 from .params import EmulatorConfig
 from .pmsm import (
     ZC_A11,
@@ -70,6 +71,9 @@ __all__ = [
     "pack_params",
     "emulator_period",
     "emulator_period_lanes",
+    "lanes_period",
+    "LANES",
+    "LANE_ROWS",
     "emulator_period_reference",
     "emulator_run",
     "emulator_run_reference",
@@ -311,7 +315,7 @@ def _pack_derived(p: np.ndarray) -> None:
     p[P.ZC : P.ZC + ZC_SIZE] = zoh_constants(p[P.R], p[P.LD], p[P.LQ], p[P.PSI], p[P.DT_C])
 
 
-@njit(cache=True, error_model="numpy")
+@njit_noalloc(cache=True, error_model="numpy")
 def command_vector(
     c,
     friction_setting,
@@ -337,12 +341,12 @@ def command_vector(
     c[_C.ANCHOR_M] = r * math.sin(trim_rad)
 
 
-@njit(cache=True, error_model="numpy")
+@njit_noalloc(cache=True, error_model="numpy")
 def _quantise(x, q):
     return math.floor(x / q + 0.5) * q
 
 
-@njit(cache=True, error_model="numpy")
+@njit_noalloc(cache=True, error_model="numpy")
 def _consts_zoh(p):
     """The ZOH constants (``pmsm.zoh_constants``, in their order) as a tuple: what
     :func:`hardware.pmsm.zoh_dq_step_fast` and :func:`hardware.pmsm.zoh_dq_step_series` read."""
@@ -365,7 +369,7 @@ def _consts_zoh(p):
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit_noalloc(cache=True, error_model="numpy")
 def _consts_sense(p):
     """The parameters :func:`_sense_follow` reads, as a tuple (unpacked statically: no loads from
     ``p`` inside the lane loops, where ``p`` might alias the working rows)."""
@@ -393,7 +397,7 @@ def _consts_sense(p):
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit_noalloc(cache=True, error_model="numpy")
 def _consts_inner(p):
     """The parameters :func:`_inner_loop` reads, as a tuple (unpacked statically: no loads from
     ``p`` inside the lane loops, where ``p`` might alias the working rows)."""
@@ -412,7 +416,7 @@ def _consts_inner(p):
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit_noalloc(cache=True, error_model="numpy")
 def _consts_substep(p):
     """The parameters :func:`_substep` reads, as a tuple (unpacked statically: no loads from
     ``p`` inside the lane loops, where ``p`` might alias the working rows)."""
@@ -454,7 +458,7 @@ def _consts_substep(p):
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit_noalloc(cache=True, error_model="numpy")
 def _consts_accel(p):
     """The parameters :func:`_accel` reads, as a tuple (unpacked statically: no loads from
     ``p`` inside the lane loops, where ``p`` might alias the working rows)."""
@@ -679,7 +683,7 @@ def _accel(kc, alpha_l, th_l):
     return q_r_frp * alpha_l + q_g * math.cos(q_elev + th_l)
 
 
-@njit(cache=True, error_model="numpy")
+@njit_noalloc(cache=True, error_model="numpy")
 def _report(s, p, noise_on, f_meas, om_est, acc_sum, noise_a):
     """The period's reported measurements (hinge encoder, load cell, rate, accelerometer)."""
     th_l = s[_S.TH_L]
@@ -692,7 +696,7 @@ def _report(s, p, noise_on, f_meas, om_est, acc_sum, noise_a):
     s[_S.MEAS_ACC] = acc
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit_noalloc(cache=True, error_model="numpy", fastmath={"contract"})
 def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a):
     """Advance the emulated CLS by one control period, in place (the fast kernel).
 
@@ -870,6 +874,8 @@ _W = _layout(
     "ANCHOR",
 )
 _NW = _W.size
+#: working rows of the lane kernel (:func:`lanes_period`'s ``w`` is ``(LANE_ROWS, LANES)``)
+LANE_ROWS = _NW
 #: most lanes :func:`emulator_period_lanes` takes (its working rows' length)
 LANES = 16
 
@@ -890,7 +896,22 @@ def emulator_period_lanes(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, no
     current-loop step in which any lane is beyond the ZOH series, or with the backlash
     gear, runs :func:`_substep`'s general branches lane by lane.
     """
+    if s.shape[0] > LANES:
+        raise ValueError("emulator_period_lanes: more lanes than LANES")
+    # working rows of a compile-time length: the compiler sees that the rows do not
+    # overlap (with a run-time length it would need more memory checks than it makes)
+    w = np.empty((_NW, LANES))
+    lanes_period(w, s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
+
+
+@njit_noalloc(cache=True, error_model="numpy", fastmath={"contract"})
+def lanes_period(w, s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a):
+    """:func:`emulator_period_lanes` on the caller's working rows ``w`` (``(_W.size, LANES)``
+    float64, contents irrelevant): without numba's runtime, so that a batch kernel calling
+    it every period pays no reference counting (:mod:`hardware.noalloc`)."""
     L = s.shape[0]
+    if L > LANES or w.shape[0] != _NW or w.shape[1] != LANES:
+        raise ValueError("lanes_period: more lanes than LANES, or working rows not (_W.size, LANES)")
     ks = _consts_sense(p)
     ki = _consts_inner(p)
     kc = _consts_substep(p)
@@ -904,11 +925,6 @@ def emulator_period_lanes(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, no
     noise_on = p[_P.NOISE_ON] > 0.0
     decouple = p[_P.DECOUPLE] > 0.0
 
-    if L > LANES:
-        raise ValueError("emulator_period_lanes: more lanes than LANES")
-    # working rows of a compile-time length: the compiler sees that the rows do not
-    # overlap (with a run-time length it would need more memory checks than it makes)
-    w = np.empty((_NW, LANES))
     th_l = w[_W.TH_L]
     om_l = w[_W.OM_L]
     th_d = w[_W.TH_D]

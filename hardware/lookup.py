@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from .noalloc import njit_noalloc
 
 __all__ = ["lut", "interp"]
 
 
-@njit(cache=True, error_model="numpy")
+@njit_noalloc(cache=True, error_model="numpy")
 def _bracket(x, xp):
     """The largest ``lo`` in ``[0, n - 2]`` with ``xp[lo] <= x``, for ``xp[0] <= x < xp[n - 1]``
     (``xp`` non-decreasing): the interval a binary search finds, but started from the
@@ -41,7 +41,7 @@ def _bracket(x, xp):
     return lo
 
 
-@njit(cache=True, error_model="numpy")
+@njit_noalloc(cache=True, error_model="numpy")
 def lut(x, xp, fp):
     """Linear interpolation in a 1-D table (``xp`` increasing), clamped at the ends.
 
@@ -59,7 +59,7 @@ def lut(x, xp, fp):
     return fp[lo] + w * (fp[hi] - fp[lo])
 
 
-@njit(cache=True, error_model="numpy")
+@njit_noalloc(cache=True, error_model="numpy")
 def interp(x, xp, fp):
     """``np.interp(x, xp, fp)`` for a scalar ``x``: the same numbers (numba's and NumPy's
     algorithm: the same interval, formula and special cases), without numba's array round

@@ -1,0 +1,52 @@
+"""``hardware.noalloc``: the hot-path pieces compile without numba's reference counting,
+and their rounding does not depend on who compiles them first."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from hardware.lookup import lut
+from hardware.noalloc import NO_RUNTIME
+
+
+@pytest.mark.skipif(not NO_RUNTIME, reason="this numba has no _nrt option")
+def test_table_lookup_does_no_reference_counting():
+    th = np.linspace(-0.6, 0.6, 2241)
+    lut(0.1, th, 0.5 * np.sin(th))
+    sig = next(s for s in lut.signatures if s[1].layout == "C")
+    # inspection of a function loaded from the on-disk cache is disabled: compile afresh
+    ir = lut.overloads[sig].library.get_llvm_str()
+    assert "NRT_incref" not in ir and "NRT_decref" not in ir
+
+
+def test_lookup_first_compiled_inside_a_contracting_kernel_still_rounds_as_written(tmp_path):
+    """numba lets a callee without explicit fastmath options inherit its first caller's;
+    ``njit_noalloc`` sets them, so the lookup is the same function whoever compiles it
+    first (this order gave a 1-ulp difference before)."""
+    code = textwrap.dedent(
+        """
+        import numpy as np
+        from numba import njit
+        from hardware.lookup import lut
+
+        @njit(fastmath={"contract"})
+        def caller(x, xp, fp):
+            return 2.0 * lut(x, xp, fp)
+
+        th = np.linspace(-0.6, 0.6, 2241)
+        fp = 0.5 * np.sin(th)
+        x = -3.913393158938572e-05
+        caller(x, th, fp)  # compiles lut inside the contracting kernel first
+        lo = int(np.searchsorted(th, x, side="right") - 1)
+        w = (x - th[lo]) / (th[lo + 1] - th[lo])
+        want = fp[lo] + w * (fp[lo + 1] - fp[lo])  # as written: multiply, then add
+        print(lut(x, th, fp) == want)
+        """
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "True", out.stdout + out.stderr
