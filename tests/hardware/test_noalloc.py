@@ -8,19 +8,27 @@ import textwrap
 
 import numpy as np
 import pytest
+from numba import njit
 
 from hardware.lookup import lut
-from hardware.noalloc import NO_RUNTIME
+from hardware.noalloc import NO_RUNTIME, njit_noalloc
 
 
 @pytest.mark.skipif(not NO_RUNTIME, reason="this numba has no _nrt option")
 def test_table_lookup_does_no_reference_counting():
+    """The lookup compiled as in ``hardware.lookup`` (afresh: cached code cannot be
+    inspected) has no reference counting; the same source under plain ``njit`` has."""
     th = np.linspace(-0.6, 0.6, 2241)
-    lut(0.1, th, 0.5 * np.sin(th))
-    sig = next(s for s in lut.signatures if s[1].layout == "C")
-    # inspection of a function loaded from the on-disk cache is disabled: compile afresh
-    ir = lut.overloads[sig].library.get_llvm_str()
-    assert "NRT_incref" not in ir and "NRT_decref" not in ir
+    fp = 0.5 * np.sin(th)
+
+    def ir_of(dispatcher):
+        assert dispatcher(0.1, th, fp) == lut(0.1, th, fp)
+        return dispatcher.inspect_llvm(dispatcher.signatures[0])
+
+    plain = ir_of(njit(error_model="numpy")(lut.py_func))
+    lean = ir_of(njit_noalloc(error_model="numpy")(lut.py_func))
+    assert "NRT_incref" in plain  # the control: what the decorator removes
+    assert "NRT_incref" not in lean and "NRT_decref" not in lean
 
 
 def test_lookup_first_compiled_inside_a_contracting_kernel_still_rounds_as_written(tmp_path):
