@@ -272,7 +272,9 @@ class CLSCollectiveVectorEnv(VectorEnv):
         ints = {}
         for name, hi in (("ftr", 2), ("ptr", 2), ("trim", 3)):
             a = np.asarray(actions[name]).reshape(N)
-            if np.any(a != np.round(a)) or np.any((a < 0) | (a >= hi)):
+            if a.dtype.kind not in "iub" and not np.array_equal(a, np.round(a)):  # floats: whole
+                raise ValueError(f"actions[{name!r}] must be integers in 0..{hi - 1}")
+            if N and (a.min() < 0 or a.max() >= hi):
                 raise ValueError(f"actions[{name!r}] must be integers in 0..{hi - 1}")
             ints[name] = a.astype(np.int64)
         fmax = e0.max_grip_force_N

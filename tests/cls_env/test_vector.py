@@ -73,3 +73,27 @@ def test_bad_batched_actions_raise():
         vec.step({**a, "grip_force": np.zeros((2, 1), np.float32), "trim": np.array([0, 5])})
     with pytest.raises(ValueError, match="num_envs"):
         CLSCollectiveVectorEnv(0)
+
+
+def test_bad_actions_raise_naming_the_action_and_leave_the_rows_unchanged():
+    vec = CLSCollectiveVectorEnv(4, gust_intensity=0.5)
+    vec.reset(seed=0)
+    good = _actions(4, 0, np.random.default_rng(0))
+    vec.step(good)
+    before = (vec.es.copy(), vec.sig.copy(), vec._pos.copy())
+    bad_cases = [
+        ("grip_force", np.array([[0.0], [np.nan], [0.0], [0.0]], np.float32), "finite"),
+        ("ftr", np.array([0, 2, 0, 0]), "'ftr'.*integers in 0..1"),
+        ("ptr", np.array([0, -1, 0, 0]), "'ptr'.*integers in 0..1"),
+        ("trim", np.array([0.0, 1.5, 0.0, 0.0]), "'trim'.*integers in 0..2"),
+        ("trim", np.array([0, 3, 0, 0]), "'trim'.*integers in 0..2"),
+    ]
+    for key, value, match in bad_cases:
+        with pytest.raises(ValueError, match=match):
+            vec.step({**good, key: value})
+        np.testing.assert_array_equal(vec.es, before[0])
+        np.testing.assert_array_equal(vec.sig, before[1])
+        np.testing.assert_array_equal(vec._pos, before[2])
+    # whole floats and booleans are accepted as the integers they are
+    vec.step({**good, "ftr": np.array([0.0, 1.0, 0.0, 1.0]), "ptr": np.array([False, True, False, False])})
+    vec.close()
