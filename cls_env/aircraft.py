@@ -302,7 +302,7 @@ def make_delay_buffer(p: np.ndarray) -> np.ndarray:
     return np.zeros(int(p[P_DELAY_STEPS]) + 2)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def heave_reset(
     state: np.ndarray,
     delay_buf: np.ndarray,

@@ -214,7 +214,7 @@ def _discretise(params: DrydenParams, dt_s: float) -> tuple[np.ndarray, np.ndarr
     return p, 0.5 * (p_inf + p_inf.T)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def dryden_step(state: np.ndarray, p: np.ndarray, white: np.ndarray) -> float:
     """Return the gust at the current sample and advance the filter one step, in place.
 
@@ -240,7 +240,7 @@ def dryden_step(state: np.ndarray, p: np.ndarray, white: np.ndarray) -> float:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def dryden_block(state: np.ndarray, p: np.ndarray, white: np.ndarray, out: np.ndarray) -> None:
     """Fill ``out[k]`` with :func:`dryden_step` driven by ``white[k]`` (shape (n, 2))."""
     for k in range(out.shape[0]):

@@ -100,7 +100,7 @@ def _group_step(
         _copy_row(cb[q], ecmd[rows[q]])
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=False)
 def fused_batch_step(
     es, ep, eg_theta, eg_torque, ecmd, noise_f, noise_a,
     d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,

@@ -1110,7 +1110,7 @@ def lanes_period(w, s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
         _report(sj, p, noise_on, f_meas[j], om_est[j], acc_sum[j], noise_a[j])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def emulator_period_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a):
     """The reference kernel: one control period written step by step as the model reads
     (Clarke/Park both ways, the ZOH step from R, L, h, divisions as written).
@@ -1379,7 +1379,7 @@ def emulator_period_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f
     s[_S.MEAS_ACC] = acc
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def emulator_run(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a, rec_idx, out):
     """Run ``len(hand_torque)`` control periods with fixed commands, recording state slots.
 
@@ -1395,7 +1395,7 @@ def emulator_run(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a, re
             out[k, j] = s[rec_idx[j]]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def emulator_run_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a, rec_idx, out):
     """:func:`emulator_run` with the reference kernel (:func:`emulator_period_reference`)."""
     n = hand_torque.shape[0]

@@ -46,7 +46,7 @@ def current_pi_gains(R: float, L: float, bandwidth_hz: float, Ts: float) -> tupl
     return kp, ki
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def clarke(i_a, i_b, i_c):
     """abc -> alpha-beta (amplitude invariant)."""
     alpha = (2.0 * i_a - i_b - i_c) / 3.0
@@ -54,7 +54,7 @@ def clarke(i_a, i_b, i_c):
     return alpha, beta
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def inverse_clarke(alpha, beta):
     """alpha-beta -> abc (amplitude invariant, zero sequence 0)."""
     a = alpha
@@ -63,7 +63,7 @@ def inverse_clarke(alpha, beta):
     return a, b, c
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def park(alpha, beta, theta_e):
     """alpha-beta (stator) -> dq (rotor frame at electrical angle ``theta_e``)."""
     c = math.cos(theta_e)
@@ -71,7 +71,7 @@ def park(alpha, beta, theta_e):
     return c * alpha + s * beta, -s * alpha + c * beta
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def inverse_park(d, q, theta_e):
     """dq (rotor frame) -> alpha-beta (stator)."""
     c = math.cos(theta_e)
@@ -79,19 +79,19 @@ def inverse_park(d, q, theta_e):
     return c * d - s * q, s * d + c * q
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def park_cs(alpha, beta, c, s):
     """Park transform with the angle given as its cosine and sine."""
     return c * alpha + s * beta, -s * alpha + c * beta
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def inverse_park_cs(d, q, c, s):
     """Inverse Park transform with the angle given as its cosine and sine."""
     return c * d - s * q, s * d + c * q
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def rotate_small(c, s, delta):
     """(cos, sin) of an angle advanced by a small ``delta`` (|delta| < 0.1 rad).
 
@@ -104,7 +104,7 @@ def rotate_small(c, s, delta):
     return c * cd - s * sd, s * cd + c * sd
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def limit_circle(u_d, u_q, u_max):
     """Scale the voltage vector onto the circle of radius ``u_max``; flag saturation."""
     mag = math.sqrt(u_d * u_d + u_q * u_q)
@@ -114,7 +114,7 @@ def limit_circle(u_d, u_q, u_max):
     return u_d, u_q, False
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def current_controller_step(
     i_d,
     i_q,

@@ -24,7 +24,7 @@ from numba import njit
 __all__ = ["rigid_step", "backlash_step", "end_stop_torque"]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def end_stop_torque(theta, omega, theta_stop, k_stop, c_stop):
     """Torque the mechanical stops exert (one-sided spring-damper, never pulls)."""
     if theta > theta_stop:
@@ -36,7 +36,7 @@ def end_stop_torque(theta, omega, theta_stop, k_stop, c_stop):
     return 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def _implicit_friction(omega, dt_over_J, T_other, c_visc, T_coulomb):
     a0 = omega + dt_over_J * T_other
     fr = dt_over_J * T_coulomb
@@ -45,7 +45,7 @@ def _implicit_friction(omega, dt_over_J, T_other, c_visc, T_coulomb):
     return (a0 - math.copysign(fr, a0)) / (1.0 + dt_over_J * c_visc)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def rigid_step(
     theta,
     omega,
@@ -72,7 +72,7 @@ def rigid_step(
     return theta1, omega1, alpha, T_hand + T_grav - J_lever * alpha
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def backlash_step(
     theta_l,
     omega_l,

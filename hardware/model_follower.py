@@ -24,7 +24,7 @@ from numba import njit
 __all__ = ["spring_force", "stop_force", "model_follower_step"]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def spring_force(d, preload, gradient, w):
     """Spring force of the profile at displacement ``d`` from the anchor (N; d in m)."""
     ad = abs(d)
@@ -34,7 +34,7 @@ def spring_force(d, preload, gradient, w):
     return f if d > 0.0 else -f
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def stop_force(x, v, half_travel, k_stop, c_stop):
     """One-sided spring-damper beyond the travel limits; never pulls (no energy gain)."""
     if x > half_travel:
@@ -46,7 +46,7 @@ def stop_force(x, v, half_travel, k_stop, c_stop):
     return 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def model_follower_step(
     x,
     v,

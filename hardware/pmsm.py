@@ -31,7 +31,7 @@ __all__ = [
 ]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def zoh_dq_step(i_d, i_q, u_d, u_q, w_e, R, L_d, L_q, psi_f, h):
     """Advance the dq currents by ``h`` seconds exactly (ZOH voltage, frozen speed).
 
@@ -42,7 +42,7 @@ def zoh_dq_step(i_d, i_q, u_d, u_q, w_e, R, L_d, L_q, psi_f, h):
     return zoh_dq_step_e(i_d, i_q, u_d, u_q, w_e, R, L_d, L_q, psi_f, h, e_sh)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def zoh_dq_step_e(i_d, i_q, u_d, u_q, w_e, R, L_d, L_q, psi_f, h, e_sh):
     """:func:`zoh_dq_step` with ``exp(s h)`` given (it depends on R, L and h only)."""
     # x' = A x + b,  A = [[-R/Ld, w Lq/Ld], [-w Ld/Lq, -R/Lq]],  b = [u_d/Ld, (u_q - w psi)/Lq]
@@ -229,7 +229,7 @@ def zoh_series_valid(w_e, z):
     return abs(_zoh_setup(0.0, 0.0, w_e, z)[6]) < 0.09
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=False)
 def electromagnetic_torque(i_d, i_q, pole_pairs, psi_f, L_d, L_q):
     """Motor torque T = 1.5 p (psi_f + (L_d - L_q) i_d) i_q, N m."""
     return 1.5 * pole_pairs * (psi_f + (L_d - L_q) * i_d) * i_q

@@ -7,8 +7,8 @@ names a running one; a server thread would share this process's GIL). Where the 
 lets a process choose its CPUs (Linux, at least two allowed), the loop and the local server
 run pinned to one core each (``pin=False`` / ``--no-pin``: wherever the OS puts them): on
 the 2-core reference machine that is the issue's "one core per process", and it keeps the
-two processes from preempting each other; the pinned UDP loop then polls for its replies
-instead of sleeping (``Cls2SimBackend.busy_wait``).
+two processes from preempting each other; with both pinned, the UDP loop polls for its
+replies instead of sleeping (``Cls2SimBackend.busy_wait``).
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def run_bench_loop(
     try:
         if cpus and pin_process(0, cpus[0]):
             pinned["loop"] = cpus[0]
-            if backend == "udp":  # a core of its own: poll for the replies, don't sleep
+            if backend == "udp" and "server" in pinned:  # own cores: poll for replies, don't sleep
                 be.busy_wait = True
         gearing = Gearing.from_geometry(cfg.lever.frp_radius_m)
         hostloop = ClsHost(
@@ -97,11 +97,13 @@ def run_bench_loop(
             except RuntimeError as exc:
                 result["histogram_error"] = str(exc)
     finally:
-        be.close()
-        if server is not None:
-            server.stop()
         if old_affinity is not None and "loop" in pinned:
-            pin_process(0, old_affinity)
+            pin_process(0, old_affinity)  # first: close or stop may raise
+        try:
+            be.close()
+        finally:
+            if server is not None:
+                server.stop()
     if json_out:
         print(json.dumps(result))
     else:

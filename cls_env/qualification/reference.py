@@ -49,7 +49,7 @@ from hardware.params import DAMPING_BASE_NS_PER_MM, FeelParams, SpringProfile
 __all__ = ["ReferenceFeel", "ReferenceCurve", "load_reference_csv", "save_reference_csv", "simulate_feel"]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def simulate_feel(hand_N, dt, x0, v0, p, substeps):
     """Integrate the reference feel under a sampled hand force (compiled).
 

@@ -40,7 +40,7 @@ from ..period import CMD, SIG, emulator_host_period
 __all__ = ["RigTrace", "QualificationRig", "emulator_gravity_table"]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _procedure_kernel(
     es, ep, eg_theta, eg_torque, ecmd, noise_f, noise_a,
     d, dp, gx, gy, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,

@@ -618,12 +618,14 @@ class Cls2SimBackend:
         offset, which changes every period, is checked and converted every period).
 
         The key holds each value with its type, so that only commands that validate alike
-        share it (NaN is never equal to itself: a NaN field is always validated, and
-        rejected)."""
+        share it, and the calibration, travel and IDs the conversion uses (a NaN field never
+        passes validation, so it is never stored in the key)."""
         key = (
             c.friction_setting, c.damping_numerator, c.damping_denominator, c.scale_percent, c.trim_rad,
             c.move_back, type(c.friction_setting), type(c.damping_numerator), type(c.damping_denominator),
             type(c.scale_percent), type(c.trim_rad), type(c.move_back),
+            # and what the conversion and the check depend on, should one be reassigned
+            id(self.calibration), self.travel_rad, self.damping_ids, self._friction_spec.name,
         )  # fmt: skip
         if key != self._wired_key:
             c.validate(self.travel_rad)

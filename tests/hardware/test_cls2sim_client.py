@@ -382,3 +382,19 @@ def test_polling_and_blocking_reply_waits_give_the_same_periods(mid_server, busy
     assert seen[-1].hinge_angle_rad == pytest.approx(mid_server.measurement.hinge_angle_rad, rel=1e-6)
     assert c.stats.lost == 0 and c.stats.sent == c.stats.received
     c.close()
+
+
+def test_a_polling_wait_ends_at_the_reply_window_and_gives_a_stale_period(mid_server):
+    """``busy_wait``: with no reply the poll gives up at the window, like the blocking wait."""
+    c = client(mid_server.port, message_id=True, busy_wait=True, timeout_s=0.004, link_loss_s=1.0)
+    c.reset()
+    good = c.exchange(Commands())
+    assert good.fresh
+    mid_server.faults.mute = True
+    t0 = time.perf_counter()
+    m = c.exchange(Commands())
+    waited = time.perf_counter() - t0
+    assert not m.fresh and m.hinge_angle_rad == good.hinge_angle_rad
+    assert 0.004 <= waited < 0.1  # the window, not a hang
+    assert c.stats.stale_periods == 1 and c.stats.lost >= 1
+    c.close()

@@ -164,3 +164,35 @@ def test_too_many_lanes_raise():
         emulator_period_lanes(
             s, emu._p, emu._g_theta, emu._g_torque, cmd, np.zeros(n), np.zeros((n, 5)), np.zeros(n)
         )
+
+
+def test_lanes_period_on_caller_scratch_equals_the_wrapper_and_checks_its_rows():
+    """``lanes_period`` (the batch's no-allocation entry) is the wrapper's kernel, to
+    rounding (inlined into the wrapper, with its scratch a fresh allocation there, LLVM may
+    schedule it otherwise); what the scratch rows held does not matter, bit for bit; wrong
+    scratch or too many lanes raise."""
+    from hardware.emulator import LANE_ROWS, lanes_period
+
+    emu = EmulatorBackend(EmulatorConfig(), np.random.default_rng(0))
+    emu._load_commands(Commands(), 0.0)
+    emu.reset(hinge_angle_rad=0.01)
+    n = 5
+    s0 = np.tile(emu._s, (n, 1))
+    cmd = np.tile(emu._cmd, (n, 1))
+    hand = np.linspace(-0.5, 0.5, n)
+    rng = np.random.default_rng(1)
+    nf = rng.uniform(-1, 1, (n, emu.config.rates.n_loop))
+    na = rng.standard_normal(n)
+    a, b, c = s0.copy(), s0.copy(), s0.copy()
+    emulator_period_lanes(a, emu._p, *emu.gravity_table_hinge, cmd, hand, nf, na)
+    w = np.full((LANE_ROWS, LANES), np.nan)  # stale contents must not matter
+    lanes_period(w, b, emu._p, *emu.gravity_table_hinge, cmd, hand, nf, na)
+    lanes_period(np.zeros((LANE_ROWS, LANES)), c, emu._p, *emu.gravity_table_hinge, cmd, hand, nf, na)
+    np.testing.assert_array_equal(b, c)
+    np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match="working rows"):
+        lanes_period(np.empty((LANE_ROWS, LANES - 1)), b, emu._p, *emu.gravity_table_hinge, cmd, hand, nf, na)
+    big = np.tile(emu._s, (LANES + 1, 1))
+    with pytest.raises(ValueError, match="more lanes"):
+        lanes_period(w, big, emu._p, *emu.gravity_table_hinge, np.tile(emu._cmd, (LANES + 1, 1)),
+                     np.zeros(LANES + 1), np.zeros((LANES + 1, nf.shape[1])), np.zeros(LANES + 1))  # fmt: skip

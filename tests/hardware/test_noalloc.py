@@ -58,3 +58,58 @@ def test_lookup_first_compiled_inside_a_contracting_kernel_still_rounds_as_writt
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     assert out.stdout.strip().splitlines()[-1] == "True", out.stdout + out.stderr
+
+
+_HOT_MODULES = (
+    "hardware.lookup",
+    "hardware.emulator",
+    "hardware.lever",
+    "hardware.foc",
+    "hardware.pmsm",
+    "hardware.model_follower",
+    "cls_env.period",
+    "cls_env.drive_model",
+    "cls_env.aircraft",
+    "cls_env.gust",
+    "cls_env.vector",
+)
+
+
+def _dispatchers():
+    import importlib
+
+    from numba.core.registry import CPUDispatcher
+
+    for name in _HOT_MODULES:
+        mod = importlib.import_module(name)
+        for attr, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == name:
+                yield f"{name}.{attr}", obj
+
+
+def test_every_compiled_function_on_the_hot_path_sets_its_fastmath_flags():
+    """Without an explicit fastmath option a function inherits its first caller's, and
+    the on-disk cache keeps that first compilation: rounding would depend on the order."""
+    found = dict(_dispatchers())
+    assert len(found) > 40  # the scan sees the modules' functions
+    missing = [name for name, d in found.items() if "fastmath" not in d.targetoptions]
+    assert not missing, f"no explicit fastmath option: {missing}"
+
+
+@pytest.mark.skipif(not NO_RUNTIME, reason="this numba has no _nrt option")
+def test_the_per_period_pieces_compile_without_the_runtime():
+    found = dict(_dispatchers())
+    hot = [
+        "hardware.lookup.lut",
+        "hardware.lookup.interp",
+        "hardware.emulator.emulator_period",
+        "hardware.emulator.lanes_period",
+        "hardware.emulator.command_vector",
+        "cls_env.period.host_pre",
+        "cls_env.period.host_post",
+        "cls_env.period.fused_agent_step",
+        "cls_env.drive_model.drive_step",
+        "cls_env.aircraft.heave_step",
+        "cls_env.vector._group_step",
+    ]
+    assert [n for n in hot if found[n].targetoptions.get("_nrt", True)] == []
