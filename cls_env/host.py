@@ -98,6 +98,11 @@ class ClsHost:
         g = gearing
         self.tables = (g.hinge_rad, g.frp_m, g.torque_Nm, g.force_N)
         self._cmd = np.zeros(CMD.size)
+        # the last Commands object and the command vector it was made from: the same object
+        # again while the commands do not change, so that the backend's own cache (keyed on
+        # identity: validation, conversion) holds
+        self._cmd_obj: Commands | None = None
+        self._cmd_key = b""
         self._sig = np.zeros(SIG.size)
         self._m = None
 
@@ -145,11 +150,16 @@ class ClsHost:
             self._d, self._dp, self.gx, self.gy, self.hc, *self.tables, bool(ftr), bool(ptr), bool(tb_up),
             bool(tb_down), self._m.hinge_angle_rad, c,
         )  # fmt: skip
-        cmd = Commands(
-            friction_setting=float(c[CMD.FRICTION]), damping_numerator=float(c[CMD.NUM]),
-            damping_denominator=float(c[CMD.DEN]), scale_percent=float(c[CMD.SCALE]),
-            force_offset_Nm=float(c[CMD.OFFSET_NM]), trim_rad=float(c[CMD.TRIM_RAD]), move_back=bool(c[CMD.BP]),
-        )  # fmt: skip
+        key = c.tobytes()
+        if key != self._cmd_key or self._cmd_obj is None:
+            self._cmd_obj = Commands(
+                friction_setting=float(c[CMD.FRICTION]), damping_numerator=float(c[CMD.NUM]),
+                damping_denominator=float(c[CMD.DEN]), scale_percent=float(c[CMD.SCALE]),
+                force_offset_Nm=float(c[CMD.OFFSET_NM]), trim_rad=float(c[CMD.TRIM_RAD]),
+                move_back=bool(c[CMD.BP]),
+            )  # fmt: skip
+            self._cmd_key = key
+        cmd = self._cmd_obj
         hand_Nm = (
             float(lut(float(hand_force_N), self.tables[3], self.tables[2])) if hand_force_N != 0.0 else 0.0
         )
