@@ -490,8 +490,8 @@ def build_observation(sig: np.ndarray, href, index: np.ndarray, space: spaces.Bo
     build theirs here)."""
     sig = np.atleast_2d(sig)
     href = np.atleast_1d(np.asarray(href, dtype=float))
-    # one gather for the signal columns (the others are overwritten), then the reference
-    # height and its error; a batch of 256 rows costs ~20 us instead of ~70 with masks
+    # one gather for the signal columns (the slots of the reference height and its error
+    # take column 0 and are overwritten), no boolean masks
     obs = sig[:, np.maximum(index, 0)].astype(np.float32)
     for j in np.flatnonzero(index < 0):
         obs[:, j] = href if index[j] == -1 else href - sig[:, SIG.aircraft_height_m]

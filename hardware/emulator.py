@@ -890,16 +890,13 @@ def emulator_period_lanes(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, no
     The same pieces as :func:`emulator_period` (the same source), scheduled the other way
     round: each piece runs as a short loop over the lanes, on one working row per
     variable, so the compiler packs the lanes into SIMD registers and the lanes'
-    dependency chains overlap (one thread, AVX2: ~0.82 us per emulator-period at 16 lanes,
+    dependency chains overlap (one thread, AVX2: ~0.78 us per emulator-period at 16 lanes,
     ~1.0 us at 4, against ~1.5 us for :func:`emulator_period`; with one lane the working
     rows make it slower than that). The non-vectorisable pieces (``asin``, the gravity table, ``cos``) run lane by lane; a
     current-loop step in which any lane is beyond the ZOH series, or with the backlash
     gear, runs :func:`_substep`'s general branches lane by lane.
     """
-    if s.shape[0] > LANES:
-        raise ValueError("emulator_period_lanes: more lanes than LANES")
-    # working rows of a compile-time length: the compiler sees that the rows do not
-    # overlap (with a run-time length it would need more memory checks than it makes)
+    # the working rows, of a compile-time length (lanes_period checks the shapes)
     w = np.empty((_NW, LANES))
     lanes_period(w, s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
 
