@@ -24,6 +24,7 @@ __all__ = [
     "LeverParams",
     "SensorParams",
     "RateParams",
+    "FaultParams",
     "EmulatorConfig",
     "DAMPING_BASE_NS_PER_MM",
     "default_gravity_table",
@@ -170,6 +171,13 @@ class InnerLoopParams:
     velocity_filter_hz: float = 800.0
     gain_scale: float = 1.0
 
+    def __post_init__(self) -> None:
+        for name in (
+            "velocity_bandwidth_hz", "position_bandwidth_hz", "integral_corner_hz", "velocity_filter_hz",
+        ):  # fmt: skip
+            _check_positive(type(self).__name__, name, getattr(self, name), hi=5000.0)
+        _check_positive(type(self).__name__, "gain_scale", self.gain_scale, hi=100.0)
+
 
 @dataclass(frozen=True)
 class FeelParams:
@@ -190,6 +198,14 @@ class FeelParams:
     friction_N_per_unit: float = 0.1
     stop_stiffness_N_per_mm: float = 50.0
     stop_damping_ratio: float = 1.0
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        _check_positive(n, "reference_mass_kg", self.reference_mass_kg, hi=10000.0)
+        _check_positive(n, "damping_base_Ns_per_mm", self.damping_base_Ns_per_mm, hi=10.0)
+        _check_positive(n, "friction_N_per_unit", self.friction_N_per_unit, hi=10.0, zero=True)
+        _check_positive(n, "stop_stiffness_N_per_mm", self.stop_stiffness_N_per_mm, hi=1e4)
+        _check_positive(n, "stop_damping_ratio", self.stop_damping_ratio, hi=100.0, zero=True)
 
 
 def default_gravity_table(travel_mm: float = 100.0, n: int = 41) -> tuple[np.ndarray, np.ndarray]:
@@ -242,6 +258,21 @@ class LeverParams:
     lever_elevation_deg: float = 20.0
     gravity_position_m: tuple[float, ...] | None = None
     gravity_force_N: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        _check_positive(n, "frp_radius_m", self.frp_radius_m, hi=5.0)
+        _check_positive(n, "lever_mass_frp_kg", self.lever_mass_frp_kg, hi=1000.0)
+        _check_positive(n, "gear_ratio", self.gear_ratio, hi=1000.0)
+        _check_positive(n, "backlash_mm", self.backlash_mm, hi=50.0, zero=True)
+        _check_positive(n, "gear_stiffness_Nm_per_rad", self.gear_stiffness_Nm_per_rad, hi=1e9)
+        for name in ("hw_friction_N", "hw_viscous_Ns_per_m", "lever_bearing_friction_N"):
+            _check_positive(n, name, getattr(self, name), hi=1e4, zero=True)
+        _check_positive(n, "lever_bearing_viscous_Ns_per_m", self.lever_bearing_viscous_Ns_per_m, hi=1e4, zero=True)
+        _check_positive(n, "stop_margin_mm", self.stop_margin_mm, hi=100.0, zero=True)
+        _check_positive(n, "stop_stiffness_N_per_mm", self.stop_stiffness_N_per_mm, hi=1e6)
+        if (self.gravity_position_m is None) != (self.gravity_force_N is None):
+            raise ValueError(f"{n}: give both gravity_position_m and gravity_force_N, or neither")
 
     def gravity_table(self, travel_mm: float) -> tuple[np.ndarray, np.ndarray]:
         if self.gravity_position_m is None:
@@ -302,6 +333,21 @@ class RateParams:
         return self.current_hz // self.loop_hz
 
 
+def _check_positive(part: str, name: str, v, *, hi: float, zero: bool = False) -> None:
+    """Raise ``ValueError`` naming ``part.name`` unless ``v`` is a finite number in (0, hi]
+    (``[0, hi]`` with ``zero``)."""
+    ok = (
+        not isinstance(v, bool)
+        and isinstance(v, (int, float, np.integer, np.floating))
+        and math.isfinite(v)
+        and (v >= 0 if zero else v > 0)
+        and v <= hi
+    )
+    if not ok:
+        lo = "[0" if zero else "(0"
+        raise ValueError(f"{part}.{name} must be a number in {lo}, {hi:g}], got {v!r}")
+
+
 def _divisors_hint(fast: int, slow_name: str, fast_name: str) -> str:
     ok = [d for d in (100, 200, 250, 500, 1000, 2000, 2500, 4000, 5000, 10000) if fast % d == 0]
     return f"{slow_name} must divide {fast_name}={fast}; valid values include {ok}"
@@ -319,6 +365,50 @@ def check_rates(current_hz: int, loop_hz: int, control_hz: int) -> None:
 
 
 @dataclass(frozen=True)
+class FaultParams:
+    """Faults injected into the emulated CLS, for checks that must catch them (all off by default).
+
+    ``force_bias_N``/``force_gain``: the hinge load cell reads ``gain * true + bias`` (bias
+    referred to the FRP), and the model follower integrates that reading, as a real CLS would.
+    A constant bias present when the host estimates its gravity table is absorbed by it; a
+    bias that appears after that calibration (a drift) is a fault.
+    ``position_offset_mm``: the hinge encoder reports the position shifted by this much at the
+    FRP (the CLS's own servo runs on its motor encoder and is not affected).
+    ``torque_disturbance_Nm`` at ``torque_disturbance_hz``: a sinusoidal torque on the drive
+    side of the hinge (a buzzing or cogging loader the servo has to reject); 0.75 N m is
+    1.5 N at the 0.5 m FRP.
+    ``latency_ms``: extra delay of the CLS's replies (measurements reach the host this much
+    later), rounded to whole control periods.
+    """
+
+    force_bias_N: float = 0.0
+    force_gain: float = 1.0
+    position_offset_mm: float = 0.0
+    torque_disturbance_Nm: float = 0.0
+    torque_disturbance_hz: float = 15.0
+    latency_ms: float = 0.0
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        for name, lo, hi in (
+            ("force_bias_N", -50.0, 50.0),
+            ("force_gain", 0.5, 2.0),
+            ("position_offset_mm", -20.0, 20.0),
+            ("torque_disturbance_Nm", 0.0, 20.0),
+            ("torque_disturbance_hz", 0.1, 1000.0),
+            ("latency_ms", 0.0, 1000.0),
+        ):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"{n}.{name} must be a number in [{lo:g}, {hi:g}], got {v!r}")
+
+    @property
+    def active(self) -> bool:
+        """True if any fault is set."""
+        return self != FaultParams()
+
+
+@dataclass(frozen=True)
 class EmulatorConfig:
     """Everything the emulated CLS needs; constant settings are fixed at start."""
 
@@ -330,6 +420,7 @@ class EmulatorConfig:
     lever: LeverParams = field(default_factory=LeverParams)
     sensors: SensorParams = field(default_factory=SensorParams)
     rates: RateParams = field(default_factory=RateParams)
+    faults: FaultParams = field(default_factory=FaultParams)
     sensor_noise: bool = True
 
     def with_profile(self, profile: str | SpringProfile) -> EmulatorConfig:
