@@ -13,10 +13,12 @@ import numpy as np
 from gymnasium import spaces
 
 from hardware.emulator import EmulatorBackend
-from hardware.params import EmulatorConfig, SpringProfile, get_profile
+from hardware.overrides import apply_overrides
+from hardware.params import EmulatorConfig, FeelParams, SpringProfile, get_profile
 
 from .aircraft import HeaveModel, HeaveParams
 from .drive_model import DriveParams
+from .feel_spec import FeelSpec
 from .gearing import Gearing
 from .gust import LIGHT_TURBULENCE_SIGMA_W_MPS, GustGenerator
 from .host import ClsHost, HostSettings, damping_fraction, estimate_gravity_table
@@ -126,7 +128,18 @@ class CLSCollectiveEnv(gym.Env):
       ``task_options`` go to :func:`cls_env.tasks.make_task` (e.g. ``{"variant": "ftr_held"}``).
     * ``gust_intensity``: rms vertical gust (Dryden), m/s; default MIL-F-8785C light
       turbulence at low altitude, 0.1 × 15 kt = 0.772 m/s (:mod:`cls_env.gust`).
-    * ``emulator_config``: a :class:`hardware.params.EmulatorConfig` for the emulated CLS.
+    * ``emulator_config``: a :class:`hardware.params.EmulatorConfig` for the emulated CLS
+      (the unit under test).
+    * ``cls_overrides``: ``{"feel.reference_mass_kg": 70, "faults.latency_ms": 120, ...}``,
+      any field of the emulated CLS's configuration by its dotted path
+      (:mod:`hardware.overrides`), applied after the profile is selected: how faults are
+      put into the unit. A bad path or value is a ``ValueError`` naming it. Overrides never
+      change the feel spec.
+    * ``feel_spec``: the required feel, a :class:`cls_env.feel_spec.FeelSpec` or the path of
+      a JSON/TOML spec file; default ``FeelSpec.nominal(profile, friction_N=friction_N)`` (the
+      paper's nominal feel). Never derived from the unit under test.
+    * ``identified``: ``cls-env identify --json`` output (a dict or a file path): adds the
+      rendering-fidelity verdict against the identified parameters (paper Figure 22).
     * ``backend_options``: for ``CLSCollectiveUDP-v0``, keyword arguments of
       :class:`hardware.cls2sim.client.Cls2SimBackend` (``host``, ``port``, ``message_id``,
       ``damping_ids``, ``calibration``, ...).
@@ -137,6 +150,9 @@ class CLSCollectiveEnv(gym.Env):
     * ``anti_gravity``: apply the drive model's anti-gravity offset while the spring is
       released (default True; off only to show why it is there).
     * ``record``: keep every control period's signals; ``env.unwrapped.recorded_arrays()``.
+      With ``record=True`` the step that ends an episode carries ``info["fidelity"]``: the
+      run's verdicts (:meth:`fidelity_metrics`: spec conformance, rendering fidelity if
+      ``identified`` was given, vibration, the force source).
     * ``fused``: run the emulator's agent step in one compiled call (default for the
       emulator; ``False`` runs the same compiled pieces period by period from Python).
 
@@ -172,6 +188,9 @@ class CLSCollectiveEnv(gym.Env):
         gravity_table: tuple[Any, Any] | None = None,
         record: bool = False,
         fused: bool | None = None,
+        cls_overrides: dict[str, Any] | None = None,
+        feel_spec: FeelSpec | str | None = None,
+        identified: dict[str, Any] | str | None = None,
     ):
         super().__init__()
         self.profile = get_profile(profile)
@@ -217,11 +236,17 @@ class CLSCollectiveEnv(gym.Env):
         self.render_mode = render_mode
         self.record = record
         self.backend_name = backend
-        # the emulator runs the whole agent step in one compiled call; other backends go
-        # through the same compiled pieces around their Python exchange
-        self.fused = (backend == "emulator") if fused is None else bool(fused)
-        if self.fused and backend != "emulator":
-            raise ValueError("fused=True needs backend='emulator'")
+        if cls_overrides and backend != "emulator":
+            raise ValueError("cls_overrides describe an emulated CLS; they need backend='emulator'")
+        self.feel_spec = _load_spec(feel_spec, self.profile, friction_N)
+        self.identified, self.identified_source = _load_identified(identified)
+        if self.identified is not None:  # refuse a damping setting identification does not cover, now
+            from .fidelity import identified_feel
+
+            identified_feel(
+                self.identified, self.feel_spec, damping_setting, friction_N / FeelParams().friction_N_per_unit,
+                where=self.identified_source,
+            )  # fmt: skip
 
         cfg = emulator_config if emulator_config is not None else EmulatorConfig()
         cfg = cfg.with_profile(self.profile)
@@ -230,6 +255,9 @@ class CLSCollectiveEnv(gym.Env):
 
             r = cfg.rates
             cfg = replace(cfg, rates=RateParams(r.current_hz, r.loop_hz, control_hz))
+        # the unit under test: overrides (faults) after the profile, never into the spec
+        self.cls_overrides = dict(cls_overrides or {})
+        cfg = apply_overrides(cfg, self.cls_overrides)
         self.emulator_config = cfg
         half = self.profile.half_travel_m
         self.half_travel_m = half
@@ -245,6 +273,7 @@ class CLSCollectiveEnv(gym.Env):
             self.backend = EmulatorBackend(cfg)
             if gravity_table is None:
                 gx, gG = _gravity_table_for(cfg)
+            self.force_source = "grip"  # the synthetic pilot's own force: an instrumented grip
         else:
             from hardware.cls2sim.client import Cls2SimBackend
 
@@ -253,6 +282,14 @@ class CLSCollectiveEnv(gym.Env):
             self.backend = Cls2SimBackend(travel_rad=travel_rad, control_period_s=1.0 / control_hz, **opts)
             if gravity_table is None:  # ~20 s of trim ramps on the hardware (paper Figure 8)
                 gx, gG, _ = estimate_gravity_table(self.backend, self.gearing, half, seed=0)
+            self.force_source = "injected"  # the pilot's force, realised by the force offset
+        # the emulator runs the whole agent step in one compiled call; other backends (and an
+        # emulator whose replies are delayed) go through the same compiled pieces around
+        # their Python exchange
+        can_fuse = backend == "emulator" and getattr(self.backend, "supports_fused", True)
+        self.fused = can_fuse if fused is None else bool(fused)
+        if self.fused and not can_fuse:
+            raise ValueError("fused=True needs backend='emulator' without a latency fault")
         self.gravity_table = (gx, gG)
         trim_frac = starting_trim if start == "flight" else 0.0
         self.starting_trim_m = (trim_frac - 0.5) * 2 * half
@@ -262,12 +299,15 @@ class CLSCollectiveEnv(gym.Env):
             control_period_s=1.0 / control_hz,
             anti_gravity=anti_gravity,
         )
+        # what the host knows: the documented friction calibration of the CLS and the spec's
+        # mass for its live reference signal -- never the unit's own configuration
+        self.friction_N_per_unit = FeelParams().friction_N_per_unit
         settings = HostSettings(
             self.profile,
             damping_setting,
             friction_N,
-            cfg.feel.friction_N_per_unit,
-            cfg.feel.reference_mass_kg,
+            self.friction_N_per_unit,
+            self.feel_spec.mass_kg,
             drive,
         )
         self.host = ClsHost(self.backend, self.gearing, settings, gx, gG)
@@ -368,7 +408,27 @@ class CLSCollectiveEnv(gym.Env):
         reward = float(self.task.reward(self._t, h, w))
         obs = self._observation(sig)
         info = self._info(sig, clipped, reason)
+        if self.record and (terminated or truncated):
+            info["fidelity"] = self.fidelity_metrics().as_json()
         return obs, reward, terminated, truncated, info
+
+    def fidelity_metrics(self):
+        """The verdicts on the run recorded since reset (:func:`cls_env.fidelity.evaluate_run`):
+        spec conformance, rendering fidelity (with ``identified``), vibration, workload and the
+        task's score. Needs ``record=True``."""
+        from .fidelity import evaluate_run
+
+        if not self.record:
+            raise ValueError("fidelity_metrics needs an env made with record=True")
+        rec = self.recorded_arrays()
+        if rec["time_s"].size < 2:
+            raise ValueError("nothing recorded yet: step the env first")
+        return evaluate_run(
+            rec, self.task, spec=self.feel_spec, damping_setting=self.damping_setting,
+            gravity_table=self.gravity_table, agent_hz=self.agent_hz, force_source=self.force_source,
+            identified=self.identified, friction_setting=self.friction_N / self.friction_N_per_unit,
+            identified_source=self.identified_source,
+        )  # fmt: skip
 
     # ------------------------------------------------------------------------------
     def _parse_action(self, action):
@@ -496,6 +556,42 @@ def build_observation(sig: np.ndarray, href, index: np.ndarray, space: spaces.Bo
     for j in np.flatnonzero(index < 0):
         obs[:, j] = href if index[j] == -1 else href - sig[:, SIG.aircraft_height_m]
     return np.clip(obs, space.low, space.high, out=obs)
+
+
+def _load_spec(spec, profile: SpringProfile, friction_N: float) -> FeelSpec:
+    """The env's feel spec: given, read from a file, or the nominal one of the profile."""
+    if spec is None:
+        if profile.name not in ("fly-by-wire", "nextgen", "classic"):
+            return FeelSpec.nominal(profile, friction_N=float(friction_N))
+        return FeelSpec.nominal(profile.name, friction_N=float(friction_N))
+    if isinstance(spec, FeelSpec):
+        return spec
+    if isinstance(spec, str) or hasattr(spec, "__fspath__"):
+        return FeelSpec.load(spec)
+    raise ValueError(f"feel_spec must be a FeelSpec or a spec file path, got {type(spec).__name__}")
+
+
+def _load_identified(identified) -> tuple[dict[str, Any] | None, str]:
+    """``identified``: a dict (``cls-env identify --json``) or a path to such a JSON file."""
+    if identified is None:
+        return None, ""
+    if isinstance(identified, dict):
+        return identified, "identification"
+    if isinstance(identified, str) or hasattr(identified, "__fspath__"):
+        import json
+        from pathlib import Path
+
+        p = Path(identified)
+        try:
+            data = json.loads(p.read_text())
+        except OSError as exc:
+            raise ValueError(f"cannot read identification {p}: {exc.strerror or exc}") from None
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{p}: not the JSON of cls-env identify --json ({exc})") from None
+        if not isinstance(data, dict) or "rows" not in data:
+            raise ValueError(f"{p}: not the JSON of cls-env identify --json (no 'rows')")
+        return data, str(p)
+    raise ValueError(f"identified must be a dict or a JSON file path, got {type(identified).__name__}")
 
 
 def _check_range(name: str, value, lo: float, hi: float) -> None:

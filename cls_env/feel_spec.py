@@ -133,7 +133,11 @@ class FeelSpec:
         }
         for name, (lo, hi) in ranges.items():
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and lo <= v <= hi):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not (math.isfinite(v) and lo <= v <= hi)
+            ):
                 raise ValueError(f"FeelSpec.{name} must be a number in [{lo:g}, {hi:g}], got {v!r}")
         if self.detent_half_width_mm >= self.travel_mm / 4:
             raise ValueError(
@@ -273,7 +277,11 @@ class FeelSpec:
         """The spec's spring as a :class:`~hardware.params.SpringProfile` (for the reference
         simulations of qualification); a copy of the numbers, not a shared object."""
         return SpringProfile(
-            f"spec:{self.name}", self.preload_N, self.gradient_N_per_mm, self.travel_mm, self.detent_half_width_mm
+            f"spec:{self.name}",
+            self.preload_N,
+            self.gradient_N_per_mm,
+            self.travel_mm,
+            self.detent_half_width_mm,
         )
 
     def describe(self) -> str:

@@ -130,7 +130,7 @@ class ClsHost:
         self._sig = np.zeros(SIG.size)
         host_post(
             self._d, self.hc, *self.tables, self.ref.y, self.ref.aux, self.ref.coefficients,
-            self.backend.control_period_s, m.hinge_angle_rad, m.hinge_torque_Nm, 0.0,
+            self.backend.control_period_s, m.hinge_angle_rad, m.hinge_torque_Nm, 0.0, m.accel_frp_mps2,
             m.injected_torque_Nm, True, 0.0, self._sig,
         )  # fmt: skip
         self.ref.reset(x0=x0)  # the first real period primes the filter
@@ -168,7 +168,7 @@ class ClsHost:
         host_post(
             self._d, self.hc, *self.tables, self.ref.y, self.ref.aux, self.ref.coefficients,
             self.backend.control_period_s, m.hinge_angle_rad, m.hinge_torque_Nm, m.hinge_rate_rad_s,
-            m.injected_torque_Nm, m.fresh, float(hand_force_N), self._sig,
+            m.accel_frp_mps2, m.injected_torque_Nm, m.fresh, float(hand_force_N), self._sig,
         )  # fmt: skip
         return self._sig
 

@@ -45,7 +45,9 @@ SIG = _layout(
     "time_s",
     "position_frp_m",
     "velocity_frp_mps",
+    "velocity_measured_frp_mps",
     "acceleration_frp_mps2",
+    "accelerometer_frp_mps2",
     "force_frp_N",
     "force_frp_filtered_N",
     "grip_force_applied_N",
@@ -170,9 +172,11 @@ def reference_update(y, aux, rp, hc, x, v_meas, force, trim, gain, offset, dt):
 @njit_noalloc(cache=True)
 def host_post(
     d, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,
-    hinge_angle, hinge_torque, hinge_rate, injected, fresh, hand_N, sig,
+    hinge_angle, hinge_torque, hinge_rate, accel, injected, fresh, hand_N, sig,
 ):  # fmt: skip
-    """Gearing back to the FRP, reference force, and the signal vector ``sig``."""
+    """Gearing back to the FRP, reference force, and the signal vector ``sig``.
+
+    ``accel`` is the FRP accelerometer's reading (NaN where the backend has none)."""
     x1 = lut(hinge_angle, g_hinge, g_frp)
     if math.isfinite(hinge_rate):
         h = 1e-5
@@ -182,6 +186,8 @@ def host_post(
         v_meas = math.nan
     f = lut(hinge_torque + injected, g_torque, g_force)
     gain = d[_D.SCALE] / 100.0 * d[_D.BP]
+    # the unfiltered velocity the reference filter takes (reference_update's rule)
+    v_raw = v_meas if math.isfinite(v_meas) else (x1 - raux[1]) / dt
     ref, band, f_filt, v, a = reference_update(
         ry, raux, rp, hc, x1, v_meas, f, d[_D.TRIM], gain, d[_D.OFFSET_N], dt
     )
@@ -191,7 +197,9 @@ def host_post(
     sig[_SIG.time_s] = d[_D.T]
     sig[_SIG.position_frp_m] = x1
     sig[_SIG.velocity_frp_mps] = v
+    sig[_SIG.velocity_measured_frp_mps] = v_raw
     sig[_SIG.acceleration_frp_mps2] = a
+    sig[_SIG.accelerometer_frp_mps2] = accel
     sig[_SIG.force_frp_N] = f
     sig[_SIG.force_frp_filtered_N] = f_filt
     sig[_SIG.grip_force_applied_N] = hand_N
@@ -243,7 +251,7 @@ def emulator_host_period(
     emulator_period(es, ep, eg_theta, eg_torque, ecmd, hand_Nm, noise_f_k, noise_a_k)
     host_post(
         d, hc, g_hinge, g_frp, g_torque, g_force, ry, raux, rp, dt,
-        es[ES.MEAS_TH], es[ES.MEAS_TQ], es[ES.MEAS_RATE], 0.0, True, hand, sig,
+        es[ES.MEAS_TH], es[ES.MEAS_TQ], es[ES.MEAS_RATE], es[ES.MEAS_ACC], 0.0, True, hand, sig,
     )  # fmt: skip
 
 

@@ -92,7 +92,7 @@ def _group_step(
             sq = sb[q]
             host_post(
                 d[i], hc, g_hinge, g_frp, g_torque, g_force, ry[i], raux[i], rp, dt,
-                sq[ES.MEAS_TH], sq[ES.MEAS_TQ], sq[ES.MEAS_RATE], 0.0, True, hand[q], sig[i],
+                sq[ES.MEAS_TH], sq[ES.MEAS_TQ], sq[ES.MEAS_RATE], sq[ES.MEAS_ACC], 0.0, True, hand[q], sig[i],
             )  # fmt: skip
             aircraft_period(hs[i], hbuf[i], hp, gust[i, offset[i] + k], dt, sig[i], rec[i, k])
     for q in range(m):

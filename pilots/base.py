@@ -20,8 +20,9 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from cls_env.feel_spec import FeelSpec
 from cls_env.gust import LIGHT_TURBULENCE_SIGMA_W_MPS
-from hardware.params import DAMPING_BASE_NS_PER_MM, EmulatorConfig, SpringProfile, get_profile
+from hardware.params import EmulatorConfig, SpringProfile, get_profile
 
 __all__ = [
     "Action",
@@ -155,6 +156,13 @@ class FlightSetup:
         Arm impedance at the grip in hand mode (PARAMETERS §6 ranges).
     emulator_config : EmulatorConfig or None
         The emulated CLS (None: the default hardware).
+    cls_overrides : dict
+        Dotted-path overrides of the emulated CLS (faults), ``{"feel.reference_mass_kg": 70}``.
+    feel_spec : FeelSpec or None
+        The required feel (None: the paper's nominal feel of the profile). The pilot is
+        briefed on it: its own model of the lever (:meth:`lever_feel`) is the spec's.
+    identified : dict or None
+        ``cls-env identify --json`` output: adds the rendering-fidelity verdict.
     backend : str
         ``"emulator"`` or ``"udp"``; ``backend_options`` go to the UDP client.
     """
@@ -173,6 +181,9 @@ class FlightSetup:
     emulator_config: EmulatorConfig | None = None
     backend: str = "emulator"
     backend_options: dict[str, Any] = field(default_factory=dict)
+    cls_overrides: dict[str, Any] = field(default_factory=dict)
+    feel_spec: FeelSpec | None = None
+    identified: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
@@ -196,18 +207,24 @@ class FlightSetup:
     def hand_key(self) -> str:
         return "grip_force" if self.action_mode == "force" else "hand_position"
 
+    @property
+    def spec(self) -> FeelSpec:
+        """The feel spec of the run (the nominal one of the profile unless given)."""
+        if self.feel_spec is not None:
+            return self.feel_spec
+        return FeelSpec.nominal(self.profile, friction_N=float(self.friction_N))
+
     def lever_feel(self) -> LeverFeel:
-        """The configured feel of the lever (what the CLS is set to render)."""
-        p = self.spring_profile
-        cfg = self.emulator_config if self.emulator_config is not None else EmulatorConfig()
+        """The lever as the pilot was briefed on it: the feel spec, never the unit's configuration."""
+        s = self.spec
         return LeverFeel(
-            mass_kg=cfg.feel.reference_mass_kg,
-            stiffness_N_per_m=p.gradient_N_per_m,
-            damping_Ns_per_m=DAMPING_BASE_NS_PER_MM * 1e3 / self.damping_setting,
-            preload_N=p.preload_N,
-            detent_half_width_m=p.detent_half_width_m,
-            friction_N=self.friction_N,
-            half_travel_m=p.half_travel_m,
+            mass_kg=s.mass_kg,
+            stiffness_N_per_m=s.gradient_N_per_m,
+            damping_Ns_per_m=s.damping_Ns_per_m(self.damping_setting),
+            preload_N=s.preload_N,
+            detent_half_width_m=s.detent_half_width_m,
+            friction_N=s.friction_N,
+            half_travel_m=s.half_travel_m,
         )
 
     def env_kwargs(self, record: bool = True) -> dict[str, Any]:
@@ -229,6 +246,12 @@ class FlightSetup:
         }
         if self.emulator_config is not None:
             kw["emulator_config"] = self.emulator_config
+        if self.cls_overrides:
+            kw["cls_overrides"] = dict(self.cls_overrides)
+        if self.feel_spec is not None:
+            kw["feel_spec"] = self.feel_spec
+        if self.identified is not None:
+            kw["identified"] = self.identified
         if self.backend == "udp":
             kw["backend_options"] = dict(self.backend_options)
         return kw
@@ -253,6 +276,8 @@ class FlightSetup:
         d = asdict(self) if self.emulator_config is None else {**asdict(self), "emulator_config": "custom"}
         if self.emulator_config is None:
             d["emulator_config"] = "default"
+        d["feel_spec"] = self.spec.to_dict()
+        d["identified"] = "given" if self.identified is not None else None
         return d
 
 

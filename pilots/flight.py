@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from cls_env.fidelity import RunMetrics, evaluate_run
+from cls_env.fidelity import RunMetrics
 
 from .base import FlightSetup, Pilot
 from .none import NoPilot
@@ -164,13 +164,7 @@ def fly(
         while not (terminated or truncated):
             obs, _, terminated, truncated, info = env.step(pilot.act(obs))
         rec = u.recorded_arrays()
-        metrics = evaluate_run(
-            rec,
-            u.task,
-            agent_hz=u.agent_hz,
-            detent_half_width_m=u.profile.detent_half_width_m,
-            breakout_force_N=u.profile.preload_N,
-        )
+        metrics = u.fidelity_metrics()
     finally:
         if own_env:
             env.close()

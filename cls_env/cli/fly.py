@@ -33,6 +33,9 @@ def run_fly(
     out: str | None = None,
     json_out: bool = False,
     print_result: bool = True,
+    spec: Any = None,
+    identified: Any = None,
+    cls_set: list[str] | None = None,
 ) -> dict[str, Any]:
     """Fly one run; return (and print) its summary.
 
@@ -51,15 +54,28 @@ def run_fly(
         Directory for ``<task>_<pilot>_seed<N>_signals.csv`` and PNG plots.
     json_out : bool
         Print one JSON object instead of the human summary.
+    spec : str or FeelSpec, optional
+        The feel spec (a JSON/TOML file, ``cls-env spec``); default: the paper's nominal feel
+        of the profile with ``friction_N``.
+    identified : str, optional
+        ``cls-env identify --json`` output: adds rendering fidelity.
+    cls_set : list of str, optional
+        ``PATH=VALUE`` overrides of the emulated CLS (faults), :mod:`hardware.overrides`.
 
     Returns
     -------
     dict
-        ``task, pilot, profile, seed, force_error_mean_N, force_error_max_N,
-        force_error_status, performance, duration_s`` and more.
+        ``task, pilot, profile, seed``, the verdicts of
+        :meth:`cls_env.fidelity.RunMetrics.as_json` (``force_error_mean_N``,
+        ``force_error_max_N``, ``force_error_status``, ``rendering_fidelity``,
+        ``vibration_*``, ``force_source``), ``performance``, ``duration_s`` and more.
     """
+    from hardware.overrides import parse_assignments
     from pilots.base import FlightSetup
     from pilots.flight import fly, fly_setup_for
+
+    from ..env import _load_identified, _load_spec
+    from ..fidelity import finite_or_none
 
     if task not in TASKS:
         raise ValueError(f"task must be one of {list(TASKS)}, got {task!r}")
@@ -75,6 +91,13 @@ def run_fly(
             backend_options["port"] = int(port)
     elif backend != "emulator":
         raise ValueError(f"backend must be 'emulator' or 'udp', got {backend!r}")
+    overrides = parse_assignments(cls_set)
+    if overrides and backend != "emulator":
+        raise ValueError("--cls-set changes the emulated CLS; it needs --backend emulator")
+    from hardware.params import get_profile
+
+    feel_spec = _load_spec(spec, get_profile(profile), friction_N)
+    ident, ident_src = _load_identified(identified)
     setup = FlightSetup(
         task=task,
         task_options=opts,
@@ -84,6 +107,9 @@ def run_fly(
         gust_intensity=gust_intensity,
         backend=backend,
         backend_options=backend_options,
+        cls_overrides=overrides,
+        feel_spec=feel_spec,
+        identified=ident,
     )
     flown = fly_setup_for(pilot, setup)
     result = fly(flown, pilot, seed, keep_recording=out is not None)
@@ -97,11 +123,13 @@ def run_fly(
         "damping_setting": damping_setting,
         "backend": backend,
         "seed": seed,
-        "force_error_mean_N": m.force_error.mean_N,
-        "force_error_max_N": m.force_error.max_N,
-        "force_error_status": m.force_error.status,
+        **m.as_json(),
         "breakout_time_s": m.force_error.breakout_time_s,
         "engaged_s": m.force_error.engaged_s,
+        "spec": {**feel_spec.to_dict(), "file": str(spec) if isinstance(spec, str) else None},
+        "identified": ident_src or None,
+        "cls_overrides": overrides,
+        "passed": m.passed,
         "performance": m.performance,
         "standards": {
             q: {"value": r.value, "unit": r.unit, "grade": r.grade.name.lower()}
@@ -115,8 +143,9 @@ def run_fly(
     }
     if out is not None:
         summary["files"] = _write_outputs(result, flown, out)
+    summary = finite_or_none(summary)
     if print_result:
-        print(json.dumps(summary, default=_jsonable) if json_out else _human(summary))
+        print(json.dumps(summary, default=_jsonable, allow_nan=False) if json_out else _human(summary))
     return summary
 
 
@@ -160,17 +189,62 @@ def _write_outputs(result: Any, setup: Any, out: str) -> list[str]:
     return files
 
 
+def _n(v: Any, fmt: str = ".3f", unit: str = "") -> str:
+    return "n/a" if v is None else f"{v:{fmt}}{unit}"
+
+
+_SOURCES = {
+    "grip": "the synthetic pilot's own force at the grip (an instrumented grip)",
+    "injected": "the pilot's force injected over CLS2Sim (realised by the force offset)",
+    "load_cell": "the hinge load cell minus the estimated weight (no grip sensor)",
+}
+
+
+def _verdict_line(label: str, fe: dict[str, Any]) -> str:
+    return (
+        f"  {label}: mean {_n(fe['force_error_mean_N'], '.3f', ' N')} (limit {fe['mean_limit_N']:g}), "
+        f"max {_n(fe['force_error_max_N'], '.3f', ' N')} (limit {fe['max_limit_N']:g}"
+        + (f", at t = {fe['max_time_s']:.1f} s" if fe.get("max_time_s") is not None else "")
+        + f"): {fe['force_error_status'].upper()}"
+    )
+
+
 def _human(s: dict[str, Any]) -> str:
-    fe = f"{s['force_error_mean_N']:.3f} N mean, {s['force_error_max_N']:.3f} N max ({s['force_error_status']})"
+    fe = s["force_error"]
+    spec = s["spec"]
     lines = [
         f"cls-env fly: {s['requested_task']} ({s['variant']}) with the {s['pilot']} pilot, {s['profile']}, "
         f"damping setting {s['damping_setting']:g}, {s['backend']}, seed {s['seed']}",
         f"  flown: {s['task']} for {s['duration_s']:.1f} s"
         + (f", terminated: {s['termination_reason']}" if s["terminated"] else ""),
-        f"  force error from breakout (t = {s['breakout_time_s']:.2f} s, {s['engaged_s']:.1f} s engaged): {fe}",
-        "    acceptance (paper / PARAMETERS §1): mean <= 0.5 N, max <= 2 N",
-        f"  performance: {s['performance']}",
+        f"  unit under test: {s['backend']}"
+        + (
+            ", overrides " + ", ".join(f"{k}={v}" for k, v in s["cls_overrides"].items())
+            if s["cls_overrides"]
+            else ""
+        ),
+        f"  feel spec ({spec['file'] or 'nominal'}): preload {spec['preload_N']:g} N, gradient {spec['gradient_N_per_mm']:g} N/mm, "
+        f"damping {spec['damping_Ns_per_mm_at_setting_1']:g} N s/mm / setting, mass {spec['mass_kg']:g} kg, "
+        f"friction {spec['friction_N']:g} N, weight {spec['weight']}",
+        f"  pilot force from {_SOURCES.get(s['force_source'], s['force_source'])}",
+        f"  comparison from the breakout (t = {_n(fe['breakout_time_s'], '.2f', ' s')}), "
+        f"{fe['engaged_s']:.1f} s beyond the detent or released, mean over {fe['mean_s']:.1f} s of motion",
+        _verdict_line("spec conformance   ", fe),
     ]
+    rf = s.get("rendering_fidelity")
+    if rf is not None:
+        lines.append(_verdict_line("rendering fidelity ", rf))
+        lines.append(f"    (against {s['identified']}: {rf['note']})")
+    else:
+        lines.append(
+            "  rendering fidelity : not judged (give --identified FILE from cls-env identify --json)"
+        )
+    lines.append(
+        f"  vibration 5-50 Hz  : {_n(s['vibration_rms_mps2'], '.4f', ' m/s^2')} rms "
+        f"({_n(s['vibration_rms_N'], '.2f', ' N')}; limit {_n(s['vibration_limit_mps2'], '.3f', ' m/s^2')}): "
+        f"{s['vibration_status'].upper()}"
+    )
+    lines.append(f"  performance: {s['performance']}")
     for q, r in s["standards"].items():
         lines.append(f"    {q:10s} {r['value']:8.2f} {r['unit']:3s} {r['grade']}")
     w = s["workload"]
@@ -209,6 +283,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="directory for the signals CSV and PNG plots")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--spec", metavar="FILE", default=None,
+        help="feel spec (JSON or TOML, see cls-env spec); default: the paper's nominal feel of the profile",
+    )  # fmt: skip
+    p.add_argument(
+        "--identified", metavar="FILE", default=None,
+        help="cls-env identify --json output: adds the rendering-fidelity verdict (paper Figure 22)",
+    )  # fmt: skip
+    p.add_argument(
+        "--cls-set", metavar="PATH=VALUE", action="append", default=[],
+        help="override a field of the emulated CLS (a fault), e.g. feel.reference_mass_kg=70 or "
+        "faults.latency_ms=120; repeatable",
+    )  # fmt: skip
 
     def _run(a: argparse.Namespace) -> int:
         try:
@@ -226,6 +313,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                 seed=a.seed,
                 out=a.out,
                 json_out=a.json,
+                spec=a.spec,
+                identified=a.identified,
+                cls_set=a.cls_set,
             )
         except ValueError as exc:
             p.error(str(exc))
