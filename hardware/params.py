@@ -183,8 +183,11 @@ class InnerLoopParams:
 class FeelParams:
     """Model-follower (outer loop) settings of the CLS.
 
-    ``reference_mass_kg``: the model follower's reference mass at the FRP, 100 kg =
-    0.1 N s^2/mm (paper Table 1 M bounds 0.076-0.132 N s^2/mm).
+    ``reference_mass_kg``: the model follower's reference mass at the FRP. The grip feels it
+    plus the lever's own inertia (``LeverParams.lever_mass_frp_kg``, 2 kg), which the hinge
+    load cell cannot hide; the unit is configured to render the nominal 100 kg = 0.1 N s^2/mm
+    at the grip (paper Table 1 M bounds 0.076-0.132 N s^2/mm), so its reference mass is
+    100 - 2 = 98 kg (docs/verdicts.md, "the 2 kg of lever").
     ``damping_base_Ns_per_mm``: damping at the FRP is this divided by the damping setting
     numerator/denominator (paper Table 1).
     ``friction_N_per_unit``: dynamic friction at the FRP per unit of the CLS "Constant
@@ -193,7 +196,7 @@ class FeelParams:
     reference model (chosen), one-sided (no pull, no energy gain).
     """
 
-    reference_mass_kg: float = 100.0
+    reference_mass_kg: float = 98.0
     damping_base_Ns_per_mm: float = DAMPING_BASE_NS_PER_MM
     friction_N_per_unit: float = 0.1
     stop_stiffness_N_per_mm: float = 50.0
