@@ -236,6 +236,8 @@ class CLSCollectiveEnv(gym.Env):
         self.render_mode = render_mode
         self.record = record
         self.backend_name = backend
+        if fused and backend != "emulator":
+            raise ValueError("fused=True needs backend='emulator'")
         if cls_overrides and backend != "emulator":
             raise ValueError("cls_overrides describe an emulated CLS; they need backend='emulator'")
         self.feel_spec = _load_spec(feel_spec, self.profile, friction_N)

@@ -59,11 +59,12 @@ __all__ = ["FeelSpec", "WEIGHT_MODES", "VIBRATION_LIMIT_MPS2"]
 WEIGHT_MODES = ("drive_model", "none")
 
 #: Vibration limit: the band-limited (5-50 Hz) rms of the FRP accelerometer minus grip force /
-#: spec mass. Three times the largest value of the healthy emulated unit over 10 seeds of the
-#: sweep and OCM runs (measured 2026-12-16, docs/verdicts.md); a loader that buzzes or limit-
-#: cycles exceeds it, the accelerometer's own noise (0.02 m/s^2 rms white at 1 kHz, 0.006 m/s^2
-#: in the band) does not.
-VIBRATION_LIMIT_MPS2 = 0.03
+#: spec mass. Twice the largest value of the healthy emulated unit over 10 seeds of the sweep
+#: and of every OCM task (0.0376 m/s^2, the OCM's vertical manoeuvre; measured 2026-12-16,
+#: docs/verdicts.md): what is left there is the servo's tracking of the model in that band
+#: and the accelerometer's own noise (0.006 m/s^2 of its 0.02 rms in the band); a loader
+#: that buzzes or limit-cycles exceeds it.
+VIBRATION_LIMIT_MPS2 = 0.075
 
 
 @dataclass(frozen=True)

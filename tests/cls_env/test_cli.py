@@ -8,7 +8,8 @@ from cls_env.cli import build_parser, main
 def test_default_job_flies_the_vertical_manoeuvre_with_the_ocm_pilot(capsys):
     assert main([]) == 0
     out = capsys.readouterr().out
-    assert "vertical" in out and "ocm" in out and "force error from breakout" in out
+    assert "vertical" in out and "ocm" in out
+    assert "spec conformance" in out and "PASS" in out and "vibration 5-50 Hz" in out
 
 
 def test_demo_json_reports_every_phase_with_small_force_error(capsys):
@@ -24,5 +25,5 @@ def test_demo_json_reports_every_phase_with_small_force_error(capsys):
 
 def test_every_subcommand_is_registered():
     text = build_parser().format_help()
-    for cmd in ("demo", "fly", "serve", "identify", "bench-loop", "qualify", "tune"):
+    for cmd in ("demo", "fly", "spec", "serve", "identify", "bench-loop", "qualify", "tune"):
         assert cmd in text, cmd
