@@ -594,8 +594,8 @@ def identified_feel(
     least-squares fit over the identified settings); a setting outside them is refused. Friction:
     the least-squares dynamic friction, scaled from the identified friction setting to
     ``friction_setting`` (CLS units; the setting is proportional to the friction). Mass: the
-    least-squares mass of the dynamic data set (mean over the settings), else the middle of the
-    set-membership interval. Gravity: the identified profile. The spring and every tolerance
+    middle of the set-membership interval (mean over the settings; the paper gives no
+    least-squares mass), else the dynamic data set's least squares. Gravity: the identified profile. The spring and every tolerance
     are the spec's. Truth columns (``*_true_*``, an emulator's) are never read.
 
     Returns ``(feel, gravity_table, note)``; raises ValueError naming ``where`` and the key.
@@ -629,18 +629,19 @@ def identified_feel(
     if not (math.isfinite(f_ls) and math.isfinite(f_set) and f_set > 0):
         raise ValueError(f"{where}: 'friction' needs friction_ls_N and friction_setting > 0")
     friction = max(f_ls * friction_setting / f_set, 0.0)
+    # the mass as the paper gives it: the set-membership interval (its Table 1 has no LS mass)
+    mids = [0.5 * (_finite(r, "m_min_Ns2_per_mm") + _finite(r, "m_max_Ns2_per_mm")) for r in rows]
+    mids = [m for m in mids if math.isfinite(m) and m > 0]
     m_ls = [_finite(r, "m_ls_Ns2_per_mm") for r in rows]
     m_ls = [m for m in m_ls if math.isfinite(m) and m > 0]
-    if m_ls:
-        mass = float(np.mean(m_ls)) * 1e3
-        notes.append("mass from the dynamic least squares")
-    else:
-        mids = [0.5 * (_finite(r, "m_min_Ns2_per_mm") + _finite(r, "m_max_Ns2_per_mm")) for r in rows]
-        mids = [m for m in mids if math.isfinite(m) and m > 0]
-        if not mids:
-            raise ValueError(f"{where}: no mass estimate (m_ls_Ns2_per_mm or m_min/m_max) in any row")
+    if mids:
         mass = float(np.mean(mids)) * 1e3
-        notes.append("mass from the set-membership interval's middle")
+        notes.append("mass: the middle of the set-membership interval")
+    elif m_ls:
+        mass = float(np.mean(m_ls)) * 1e3
+        notes.append("mass: the dynamic least squares (no set-membership interval)")
+    else:
+        raise ValueError(f"{where}: no mass estimate (m_min/m_max or m_ls_Ns2_per_mm) in any row")
     g = identified.get("gravity") or {}
     try:
         table = _check_table((g["position_m"], g["force_N"]))
