@@ -1,7 +1,8 @@
 """Plots of a recorded run (matplotlib, imported lazily; ``pip install "cls-env[plots]"``).
 
-* :func:`plot_force` — measured (filtered) pilot force at the FRP against the reference
-  force feedback with its set-valued band, from the breakout on marked (paper Figure 22);
+* :func:`plot_force` — the pilot's force at the grip against the feel spec's reference with
+  its set-valued band (and the identified reference, if judged), from the breakout on marked
+  (paper Figure 22), from :func:`cls_env.fidelity.force_comparison`;
 * :func:`plot_lever` — lever position and trim (anchor) position, with the detent;
 * :func:`plot_height` — height against the task reference with the desired and adequate
   bands of its height standard;
@@ -47,18 +48,42 @@ def _get(rec: Mapping[str, np.ndarray], *names: str) -> list[np.ndarray]:
     return [np.asarray(rec[n], dtype=float) for n in names]
 
 
-def plot_force(rec: Mapping[str, np.ndarray], breakout_time_s: float | None = None, title: str = ""):
-    """Pilot force vs reference force at the FRP (paper Figure 22)."""
+def plot_force(
+    rec: Mapping[str, np.ndarray],
+    breakout_time_s: float | None = None,
+    title: str = "",
+    comparison: Mapping[str, np.ndarray] | None = None,
+    rendering: Mapping[str, np.ndarray] | None = None,
+):
+    """Pilot force vs reference force at the FRP (paper Figure 22).
+
+    ``comparison`` (:func:`cls_env.fidelity.force_comparison` against the spec) gives the
+    curves of the verdict; ``rendering`` adds the identified reference. Without them the
+    recording's live signals are drawn (the hinge force and the host's configured reference,
+    ``reference_force_N``), which is no verdict.
+    """
     plt = _plt()
-    t, f, ref, band = _get(
-        rec, "time_s", "force_frp_filtered_N", "reference_force_N", "reference_force_band_N"
-    )
     fig, ax = plt.subplots(figsize=(9, 4))
+    if comparison is not None:
+        t, f, ref, band = (
+            np.asarray(comparison[k], float) for k in ("time_s", "pilot_N", "reference_N", "band_N")
+        )
+        f_label, r_label = "pilot force at the grip (3 Hz filtered)", "feel spec reference"
+    else:
+        t, f, ref, band = _get(
+            rec, "time_s", "force_frp_filtered_N", "reference_force_N", "reference_force_band_N"
+        )
+        f_label, r_label = "measured hinge force (3 Hz filtered)", "host's reference force feedback"
     ax.fill_between(
         t, ref - band, ref + band, color="tab:red", alpha=0.15, lw=0, label="reference band (set-valued)"
     )
-    ax.plot(t, f, color="tab:blue", lw=1.0, label="measured pilot force (3 Hz filtered)")
-    ax.plot(t, ref, color="tab:red", lw=1.0, label="reference force feedback")
+    ax.plot(t, f, color="tab:blue", lw=1.0, label=f_label)
+    ax.plot(t, ref, color="tab:red", lw=1.0, label=r_label)
+    if rendering is not None:
+        ax.plot(
+            np.asarray(rendering["time_s"], float), np.asarray(rendering["reference_N"], float),
+            color="tab:green", lw=0.8, ls="--", label="identified reference (rendering fidelity)",
+        )  # fmt: skip
     if breakout_time_s is not None and np.isfinite(breakout_time_s):
         ax.axvline(breakout_time_s, color="k", ls=":", lw=0.8, label="breakout (comparison starts)")
     ax.set_xlabel("time [s]")
@@ -164,12 +189,14 @@ def save_run_plots(
     prefix: str = "run",
     breakout_time_s: float | None = None,
     detent_half_width_m: float = 0.5e-3,
+    comparison: Mapping[str, np.ndarray] | None = None,
+    rendering: Mapping[str, np.ndarray] | None = None,
 ) -> list[str]:
     """Write the force, lever, height and (pirouette, circuit) 3-D plots as PNG; return the paths."""
     plt = _plt()
     os.makedirs(out_dir, exist_ok=True)
     figs = {
-        "force": plot_force(rec, breakout_time_s),
+        "force": plot_force(rec, breakout_time_s, comparison=comparison, rendering=rendering),
         "lever": plot_lever(rec, detent_half_width_m),
         "height": plot_height(rec, task),
     }

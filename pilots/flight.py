@@ -90,6 +90,8 @@ class FlightResult:
     termination_reason: str | None
     wall_s: float
     recording: dict[str, np.ndarray] | None = None
+    #: the weight profile the host estimated (the spec's W, for re-deriving the comparison)
+    gravity_table: tuple[np.ndarray, np.ndarray] | None = None
 
     def row(self) -> dict[str, Any]:
         """One flat row: identification of the run plus its metrics."""
@@ -178,4 +180,5 @@ def fly(
         termination_reason=info.get("termination_reason"),
         wall_s=wall,
         recording=rec if keep_recording else None,
+        gravity_table=u.gravity_table,
     )

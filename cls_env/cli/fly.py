@@ -174,15 +174,30 @@ def _write_outputs(result: Any, setup: Any, out: str) -> list[str]:
     )
     files = [csv_path]
     try:
+        from cls_env.fidelity import force_comparison, identified_feel
         from cls_env.plots import save_run_plots
 
+        spec = setup.spec
+        kw = {
+            "damping_setting": setup.damping_setting,
+            "force_source": result.metrics.force_error.force_source,
+        }
+        comparison = force_comparison(rec, spec, gravity_table=result.gravity_table, **kw)
+        rendering = None
+        if setup.identified is not None:
+            feel, table, _ = identified_feel(
+                setup.identified, spec, setup.damping_setting, setup.friction_N / 0.1
+            )
+            rendering = force_comparison(rec, feel, gravity_table=table, **kw)
         files += save_run_plots(
             rec,
             setup.make_task(),
             out,
             prefix,
             result.metrics.force_error.breakout_time_s,
-            setup.spring_profile.detent_half_width_m,
+            spec.detent_half_width_m,
+            comparison=comparison,
+            rendering=rendering,
         )
     except ModuleNotFoundError as exc:
         print(f"plots skipped: {exc}")

@@ -31,7 +31,13 @@ def test_each_plot_returns_a_figure_with_the_expected_curves():
     rec = _rec(task)
     fig = plot_force(rec, breakout_time_s=1.0)
     labels = [line.get_label() for line in fig.axes[0].get_lines()]
-    assert "reference force feedback" in labels and any("measured" in lab for lab in labels)
+    assert "host's reference force feedback" in labels and any("measured" in lab for lab in labels)
+    cmp = {"time_s": rec["time_s"], "pilot_N": rec["force_frp_filtered_N"], "reference_N": rec["reference_force_N"],
+           "band_N": rec["reference_force_band_N"]}  # fmt: skip
+    fig = plot_force(rec, 1.0, comparison=cmp, rendering=cmp)
+    labels = [line.get_label() for line in fig.axes[0].get_lines()]
+    assert "feel spec reference" in labels and "pilot force at the grip (3 Hz filtered)" in labels
+    assert "identified reference (rendering fidelity)" in labels
     assert plot_lever(rec).axes and plot_height(rec, task).axes and plot_trajectory_3d(rec, task).axes
 
 
