@@ -15,6 +15,15 @@ One control period (default 1 ms) runs, in compiled code:
 
 All state lives in one float64 vector so the step is a single compiled call, the same
 code serves one emulator and a batch, and ``save_state``/``restore_state`` are copies.
+
+Faults (``EmulatorConfig.faults``, :class:`hardware.params.FaultParams`) act in every kernel
+(fast, lanes, reference): the hinge load cell reads ``gain * true + bias`` at the FRP before
+its noise and quantum, and the model follower integrates that reading; the hinge encoder
+reports the angle whose FRP position ``r sin`` is shifted by the offset (the servo's motor
+encoder is not affected); a torque ``A sin(2 pi f t)`` acts on the drive side of the hinge
+with the motor's, evaluated at the middle of each outer-loop step (5 kHz) from the
+emulator's own time ``S.T``. With the default (healthy) values the kernels compute the
+numbers they computed without the fault code.
 """
 
 from __future__ import annotations
@@ -140,6 +149,12 @@ P = _layout(
     "E_SH",
     "C_LEV",
     "T_LEV",
+    # faults (hardware.params.FaultParams; all neutral by default)
+    "F_GAIN",
+    "F_BIAS",
+    "POS_OFF",
+    "DIST_AMP",
+    "DIST_W",
     # derived constants of the fast kernel (pack_params; reciprocals and products)
     "INV_R",
     "INV_N",
@@ -163,6 +178,7 @@ P = _layout(
     "INV_DT_L",
     "DT_M",
     "INV_DETENT",
+    "GAIN_INV_R",
     # the ZOH step's constants (pmsm.zoh_constants), ZC_SIZE slots from here
     "ZC",
     *(f"ZC{i}" for i in range(1, ZC_SIZE)),
@@ -280,6 +296,12 @@ def pack_params(cfg: EmulatorConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray
     p[P.NOISE_ON] = 1.0 if cfg.sensor_noise else 0.0
     # exp(s h) of the dq step, s = -(R/2)(1/L_d + 1/L_q): constant for given R, L, h
     p[P.E_SH] = math.exp(-0.5 * m.R_s_ohm * (1.0 / m.L_d_H + 1.0 / m.L_q_H) * dt_c)
+    fa = cfg.faults
+    # load cell: reading = gain * true + bias (FRP, N); hinge encoder: sin(theta) shifted by
+    # offset / r; drive-side torque disturbance amplitude (N m at the hinge) and 2 pi f
+    p[P.F_GAIN], p[P.F_BIAS] = fa.force_gain, fa.force_bias_N
+    p[P.POS_OFF] = fa.position_offset_mm * 1e-3 / r
+    p[P.DIST_AMP], p[P.DIST_W] = fa.torque_disturbance_Nm, 2.0 * math.pi * fa.torque_disturbance_hz
     _pack_derived(p)
     gx, gf = lev.gravity_table(pr.travel_mm)
     # gravity table in hinge units: angle (rad) -> torque (N m)
@@ -312,6 +334,9 @@ def _pack_derived(p: np.ndarray) -> None:
     p[P.INV_DT_L] = 1.0 / p[P.DT_L]
     p[P.DT_M] = p[P.DT_L] / p[P.M_REF]
     p[P.INV_DETENT] = 1.0 / p[P.DETENT] if p[P.DETENT] > 0.0 else math.inf
+    # the load cell's gain folded into 1/r: the fast kernel's reading is one multiply-add
+    # (gain 1 gives exactly 1/r, so the healthy numbers are those without the fault)
+    p[P.GAIN_INV_R] = p[P.F_GAIN] * p[P.INV_R]
     p[P.ZC : P.ZC + ZC_SIZE] = zoh_constants(p[P.R], p[P.LD], p[P.LQ], p[P.PSI], p[P.DT_C])
 
 
@@ -394,6 +419,8 @@ def _consts_sense(p):
         p[_P.DT_M],
         p[_P.DT_L],
         p[_P.INV_DT_L],
+        p[_P.GAIN_INV_R],
+        p[_P.F_BIAS],
     )
 
 
@@ -500,11 +527,15 @@ def _sense_follow(
         q_dt_m,
         q_dt_l,
         q_inv_dt_l,
+        q_gain_inv_r,
+        q_f_bias,
     ) = kc
     inv_r = q_inv_r
-    f_true = t_cell * inv_r
-    f_noisy = f_true + q_f_noise * nf
-    f_meas = np.floor(f_noisy * q_inv_fq + 0.5) * q_f_quant if noise_on else f_true
+    # the load cell's reading at the FRP, gain * true + bias (hardware.params.FaultParams;
+    # gain 1, bias 0: exactly t_cell / r), then its noise and quantum
+    f_read = t_cell * q_gain_inv_r + q_f_bias
+    f_noisy = f_read + q_f_noise * nf
+    f_meas = np.floor(f_noisy * q_inv_fq + 0.5) * q_f_quant if noise_on else f_read
     # np.floor (a float) rather than math.floor (an int): no float -> int -> float round
     # trip in the dependency chain, and it vectorises
     thm_meas = np.floor(q_gear * th_d * q_inv_menc + 0.5) * q_menc_q
@@ -558,12 +589,28 @@ def _inner_loop(kc, sx, th_ref, v_ref, a_ref, f_meas, th_meas, om_est, int_v):
 
 @njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
 def _substep(
-    kc, general, backlash, decouple, th_l, om_l, th_d, om_d, i_d, i_q, int_d, int_q, iq_ref, hand, t_grav
+    kc,
+    general,
+    backlash,
+    decouple,
+    th_l,
+    om_l,
+    th_d,
+    om_d,
+    i_d,
+    i_q,
+    int_d,
+    int_q,
+    iq_ref,
+    hand,
+    t_grav,
+    t_dist,
 ):
     """One current-loop step: FOC, PMSM, mechanics. Branch-free unless ``general`` (the ZOH
     step beyond its series too: :func:`hardware.pmsm.zoh_dq_step_fast`) or ``backlash`` (the
     gear with backlash, :func:`hardware.lever.backlash_step`); with both false (as constants)
-    the lane loops vectorise.
+    the lane loops vectorise. ``t_dist`` is the drive-side torque disturbance (a fault, N m at
+    the hinge, acting with the motor's ``N te``; 0 when healthy).
 
     Returns ``(th_l, om_l, th_d, om_d, i_d, i_q, int_d, int_q, u_d, u_q, te, sat_v,
     t_cell, alpha_l)`` (``sat_v`` 1 if the voltage was limited)."""
@@ -650,14 +697,16 @@ def _substep(
     c_stop = q_c_stop
     if backlash:
         th_l, om_l, th_d, om_d, alpha_l, t_cell = backlash_step(
-            th_l, om_l, th_d, om_d, N * te, hand, t_grav, q_j_drive, q_j_lever,
+            th_l, om_l, th_d, om_d, N * te + t_dist, hand, t_grav, q_j_drive, q_j_lever,
             q_c_hw - q_c_lev, q_t_hw - q_t_lev, q_c_lev, q_t_lev,
             q_k_gear, q_c_gear, q_half_backlash, th_stop, k_stop, c_stop, q_dt_c,
         )  # fmt: skip
     else:
         # rigid gear (lever.rigid_step): stops, implicit viscous + Coulomb friction
         t_ext = hand + t_grav
-        t_o = N * te + t_ext
+        # the disturbance added to t_ext here (not to N te) keeps one rounding of the
+        # multiply-add: with t_dist = 0 the numbers are those without it
+        t_o = N * te + (t_ext + t_dist)
         ts_hi = -(k_stop * (th_l - th_stop) + c_stop * om_l)
         ts_lo = -(k_stop * (th_l + th_stop) + c_stop * om_l)
         hi = th_l > th_stop and ts_hi < 0.0
@@ -684,9 +733,19 @@ def _accel(kc, alpha_l, th_l):
 
 
 @njit_noalloc(cache=True, error_model="numpy")
+def _encoder_angle(th_l, pos_off):
+    """The angle the hinge encoder reads for the lever at ``th_l`` (before its quantum): with
+    the offset fault (``pos_off`` = offset / r) the FRP position ``r sin`` is shifted by the
+    offset; the lever's own angle otherwise."""
+    if pos_off == 0.0:
+        return th_l
+    return math.asin(min(max(math.sin(th_l) + pos_off, -1.0), 1.0))
+
+
+@njit_noalloc(cache=True, error_model="numpy")
 def _report(s, p, noise_on, f_meas, om_est, acc_sum, noise_a):
     """The period's reported measurements (hinge encoder, load cell, rate, accelerometer)."""
-    th_l = s[_S.TH_L]
+    th_l = _encoder_angle(s[_S.TH_L], p[_P.POS_OFF])
     s[_S.MEAS_TH] = math.floor(th_l * p[_P.INV_ENCQ] + 0.5) * p[_P.ENC_Q] if noise_on else th_l
     s[_S.MEAS_TQ] = f_meas * p[_P.R_FRP]
     s[_S.MEAS_RATE] = om_est
@@ -768,6 +827,13 @@ def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
     k_spring = cmd[_C.SPRING_GAIN]
     F_off = cmd[_C.OFFSET_N]
     anchor = cmd[_C.ANCHOR_M]
+    # drive-side torque disturbance (a fault), held over each outer-loop step at its value
+    # at the step's middle; a real branch, so the healthy kernel computes no sine
+    dist_amp = p[_P.DIST_AMP]
+    dist_w = p[_P.DIST_W]
+    dist_on = dist_amp != 0.0
+    dt_l = p[_P.DT_L]
+    t0 = s[_S.T]
 
     # accelerometer: mean specific force over the whole control period (an integrating,
     # anti-aliased sample, as the sensor's own anti-alias filter gives); the hand torque
@@ -776,6 +842,9 @@ def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
     # velocity at damping setting 0.033)
     acc_sum = 0.0
     for step in range(n_loop):
+        t_dist = 0.0
+        if dist_on:
+            t_dist = dist_amp * math.sin(dist_w * (t0 + (step + 0.5) * dt_l))
         f_meas, thm_prev, om_est, th_meas, x_ref, v_ref, a_ref, sx = _sense_follow(
             ks, noise_on, noise_f[step], t_cell_acc, th_d, thm_prev, om_est, x_ref, v_ref,
             anchor, F_off, k_spring, fr_mf, inv_mf_den,
@@ -793,7 +862,7 @@ def emulator_period(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
         for _k in range(n_cur):
             th_l, om_l, th_d, om_d, i_d, i_q, int_d, int_q, u_d, u_q, te, dsv, t_cell, alpha_l = _substep(
                 kc, True, backlash, decouple, th_l, om_l, th_d, om_d, i_d, i_q, int_d, int_q, iq_ref,
-                hand_torque, t_grav,
+                hand_torque, t_grav, t_dist,
             )  # fmt: skip
             sat_v += dsv
             t_cell_acc += t_cell
@@ -872,6 +941,8 @@ _W = _layout(
     "K_SPRING",
     "F_OFF",
     "ANCHOR",
+    "T0",
+    "TDIST",
 )
 _NW = _W.size
 #: working rows of the lane kernel (:func:`lanes_period`'s ``w`` is ``(LANE_ROWS, LANES)``)
@@ -958,6 +1029,12 @@ def lanes_period(w, s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
     k_spring = w[_W.K_SPRING]
     F_off = w[_W.F_OFF]
     anchor = w[_W.ANCHOR]
+    t0 = w[_W.T0]
+    t_dist = w[_W.TDIST]
+    dist_amp = p[_P.DIST_AMP]
+    dist_w = p[_P.DIST_W]
+    dist_on = dist_amp != 0.0
+    dt_l = p[_P.DT_L]
     for j in range(L):
         sj = s[j]
         th_l[j] = sj[_S.TH_L]
@@ -993,8 +1070,13 @@ def lanes_period(w, s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
         k_spring[j] = cj[_C.SPRING_GAIN]
         F_off[j] = cj[_C.OFFSET_N]
         anchor[j] = cj[_C.ANCHOR_M]
+        t0[j] = sj[_S.T]
+        t_dist[j] = 0.0
 
     for step in range(n_loop):
+        if dist_on:  # the drive-side disturbance (emulator_period's), lane by lane
+            for j in range(L):
+                t_dist[j] = dist_amp * math.sin(dist_w * (t0[j] + (step + 0.5) * dt_l))
         for j in range(L):
             fm, thm, oe, thms, xr, vr, ar, sx = _sense_follow(
                 ks, noise_on, noise_f[j, step], t_cell_acc[j], th_d[j], thm_prev[j], om_est[j],
@@ -1033,7 +1115,7 @@ def lanes_period(w, s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
                 for j in range(L):
                     tl, ol, td, od, idj, iqj, xd, xq, ud, uq, tej, dsv, tcell, al = _substep(
                         kc, True, backlash, decouple, th_l[j], om_l[j], th_d[j], om_d[j], i_d[j], i_q[j],
-                        int_d[j], int_q[j], iq_ref[j], hand[j], t_grav[j],
+                        int_d[j], int_q[j], iq_ref[j], hand[j], t_grav[j], t_dist[j],
                     )  # fmt: skip
                     th_l[j] = tl
                     om_l[j] = ol
@@ -1053,7 +1135,7 @@ def lanes_period(w, s, p, g_theta, g_torque, cmd, hand_torque, noise_f, noise_a)
                 for j in range(L):
                     tl, ol, td, od, idj, iqj, xd, xq, ud, uq, tej, dsv, tcell, al = _substep(
                         kc, False, False, decouple, th_l[j], om_l[j], th_d[j], om_d[j], i_d[j], i_q[j],
-                        int_d[j], int_q[j], iq_ref[j], hand[j], t_grav[j],
+                        int_d[j], int_q[j], iq_ref[j], hand[j], t_grav[j], t_dist[j],
                     )  # fmt: skip
                     th_l[j] = tl
                     om_l[j] = ol
@@ -1162,6 +1244,7 @@ def emulator_period_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f
     k_spring = cmd[_C.SPRING_GAIN]
     F_off = cmd[_C.OFFSET_N]
     anchor = cmd[_C.ANCHOR_M]
+    t0 = s[_S.T]
 
     # accelerometer: mean specific force over the whole control period (an integrating,
     # anti-aliased sample, as the sensor's own anti-alias filter gives); the hand torque
@@ -1170,9 +1253,15 @@ def emulator_period_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f
     # velocity at damping setting 0.033)
     acc_sum = 0.0
     for _ in range(n_loop):
+        # --- faults: drive-side torque disturbance, at the outer step's middle ------
+        t_dist = 0.0
+        if p[_P.DIST_AMP] != 0.0:
+            t_dist = p[_P.DIST_AMP] * math.sin(p[_P.DIST_W] * (t0 + (_ + 0.5) * dt_l))
+
         # --- sensors sampled at the outer-loop rate -------------------------------
-        # load cell: mean of the last interval (the cell's anti-alias filter) + noise
-        f_true = t_cell_acc / r
+        # load cell: mean of the last interval (the cell's anti-alias filter), read with
+        # its gain and bias (faults), + noise
+        f_true = p[_P.F_GAIN] * (t_cell_acc / r) + p[_P.F_BIAS]
         if noise_on:
             f_true += p[_P.F_NOISE] * noise_f[_]
             f_meas = _quantise(f_true, p[_P.F_QUANT])
@@ -1294,7 +1383,7 @@ def emulator_period_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f
                     om_l,
                     th_d,
                     om_d,
-                    N * te,
+                    N * te + t_dist,
                     hand_torque,
                     t_grav,
                     p[_P.J_DRIVE],
@@ -1315,7 +1404,7 @@ def emulator_period_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f
                 th_l, om_l, alpha_l, t_cell = rigid_step(
                     th_l,
                     om_l,
-                    N * te,
+                    N * te + t_dist,
                     hand_torque,
                     t_grav,
                     p[_P.J_TOTAL],
@@ -1367,7 +1456,8 @@ def emulator_period_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f
     s[_S.STUCK] = 1.0 if v_ref == 0.0 else 0.0
     s[_S.F_MEAS] = f_meas
     # reported measurements (end of period): hinge encoder, load cell, rate, accelerometer
-    s[_S.MEAS_TH] = _quantise(th_l, p[_P.ENC_Q]) if noise_on else th_l
+    th_enc = _encoder_angle(th_l, p[_P.POS_OFF])
+    s[_S.MEAS_TH] = _quantise(th_enc, p[_P.ENC_Q]) if noise_on else th_enc
     s[_S.MEAS_TQ] = f_meas * r
     s[_S.MEAS_RATE] = om_est
     acc = acc_sum / n_loop
@@ -1422,6 +1512,8 @@ class EmulatorBackend:
     ----------
     config:
         Hardware parameters; the spring profile and its travel are the constant settings.
+        ``config.faults`` act in the kernel (load cell gain and bias, hinge-encoder offset,
+        drive-side torque disturbance); ``latency_ms`` does not act yet.
     rng:
         Random generator for sensor noise; ``reset(seed=...)`` replaces it.
     """
@@ -1469,9 +1561,11 @@ class EmulatorBackend:
         s[S.INT_V] = -t_grav
         s[S.THM_PREV] = math.floor(N * theta / self._p[P.MENC_Q] + 0.5) * self._p[P.MENC_Q]
         s[S.TCELL] = t_grav
-        s[S.F_MEAS] = t_grav / r
-        s[S.MEAS_TH] = theta
-        s[S.MEAS_TQ] = t_grav
+        # what the (possibly faulty) load cell and hinge encoder read at rest
+        f_read = self._p[P.F_GAIN] * (t_grav / r) + self._p[P.F_BIAS]
+        s[S.F_MEAS] = f_read
+        s[S.MEAS_TH] = float(_encoder_angle(theta, self._p[P.POS_OFF]))
+        s[S.MEAS_TQ] = f_read * r
         sen = self.config.sensors
         s[S.MEAS_ACC] = sen.gravity_mps2 * math.cos(self._p[P.ELEV] + theta) + (
             sen.accel_bias_mps2 if self.config.sensor_noise else 0.0
