@@ -22,13 +22,16 @@ its noise and quantum, and the model follower integrates that reading; the hinge
 reports the angle whose FRP position ``r sin`` is shifted by the offset (the servo's motor
 encoder is not affected); a torque ``A sin(2 pi f t)`` acts on the drive side of the hinge
 with the motor's, evaluated at the middle of each outer-loop step (5 kHz) from the
-emulator's own time ``S.T``. With the default (healthy) values the kernels compute the
-numbers they computed without the fault code.
+emulator's own time ``S.T``. The reply latency is :class:`EmulatorBackend`'s (a queue of
+measurements); it cannot act in a loop that calls the kernel itself
+(:attr:`EmulatorBackend.supports_fused`). With the default (healthy) values the kernels
+compute the numbers they computed without the fault code.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -1494,6 +1497,10 @@ def emulator_run_reference(s, p, g_theta, g_torque, cmd, hand_torque, noise_f, n
             out[k, j] = s[rec_idx[j]]
 
 
+#: the reported-measurement slots, in the order of Measurement's fields
+_MEAS_SLOTS = ("MEAS_TH", "MEAS_TQ", "MEAS_RATE", "MEAS_ACC")
+
+
 @dataclass(frozen=True)
 class Trace:
     """A recorded emulator run: ``time_s`` and the named state slots as arrays."""
@@ -1513,7 +1520,13 @@ class EmulatorBackend:
     config:
         Hardware parameters; the spring profile and its travel are the constant settings.
         ``config.faults`` act in the kernel (load cell gain and bias, hinge-encoder offset,
-        drive-side torque disturbance); ``latency_ms`` does not act yet.
+        drive-side torque disturbance) except ``latency_ms``, which this class applies: the
+        measurements :meth:`exchange` (and :meth:`run`, for its ``MEAS_*`` slots) return
+        are those of :attr:`latency_periods` periods earlier, stamped with the time they
+        arrive (``time_s`` is the current time: a reply carries no time stamp of its own);
+        the first ones after :meth:`reset` repeat the reset measurement. :meth:`state`
+        shows the undelayed slots. A loop that calls the kernel itself
+        (:attr:`kernel_arrays`) cannot delay: check :attr:`supports_fused` first.
     rng:
         Random generator for sensor noise; ``reset(seed=...)`` replaces it.
     """
@@ -1534,6 +1547,12 @@ class EmulatorBackend:
         self._noise_a = np.zeros(0)
         self._noise_i = 0
         self._last_cmd: Commands | None = None
+        #: reply latency (faults.latency_ms) in whole control periods
+        self.latency_periods = int(round(self.config.faults.latency_ms * 1e-3 / self.control_period_s))
+        # measurements taken but not yet delivered, oldest first (latency_periods of them),
+        # and the last one delivered
+        self._pending: deque[Measurement] = deque()
+        self._delivered: Measurement | None = None
         self.reset()
 
     # -- Backend -------------------------------------------------------------------
@@ -1572,7 +1591,11 @@ class EmulatorBackend:
         )
         self._s = s
         self._last_cmd = None
-        return self._measurement()
+        m = self._measurement()
+        if self.latency_periods:
+            self._pending = deque([m] * self.latency_periods)
+            self._delivered = m
+        return m
 
     def exchange(self, commands: Commands, hand_torque_Nm: float = 0.0) -> Measurement:
         """Apply ``commands`` and the hand torque for one control period."""
@@ -1588,7 +1611,16 @@ class EmulatorBackend:
             nf,
             na,
         )
+        if self.latency_periods:
+            return self._delay(self._measurement())
         return self._measurement()
+
+    @property
+    def supports_fused(self) -> bool:
+        """Whether a loop may call the kernel itself (:attr:`kernel_arrays`, :meth:`take_noise`)
+        instead of :meth:`exchange`: not with a reply latency (``faults.latency_ms``), which
+        only :meth:`exchange` and :meth:`run` apply."""
+        return self.latency_periods == 0
 
     def close(self) -> None:
         pass
@@ -1619,12 +1651,16 @@ class EmulatorBackend:
         n = hand.size
         nf = self._rng.uniform(-1.0, 1.0, (n, self._n_loop))
         na = self._rng.standard_normal(n)
-        idx = np.array([getattr(S, nm) for nm in record], dtype=np.int64)
+        rec = tuple(record) + (_MEAS_SLOTS if self.latency_periods else ())
+        idx = np.array([getattr(S, nm) for nm in rec], dtype=np.int64)
         out = np.empty((n, idx.size))
         t0 = self._s[S.T]
         emulator_run(self._s, self._p, self._g_theta, self._g_torque, self._cmd, hand, nf, na, idx, out)
         t = t0 + self.control_period_s * np.arange(1, n + 1)
-        return Trace(t, {nm: out[:, j].copy() for j, nm in enumerate(record)})
+        signals = {nm: out[:, j].copy() for j, nm in enumerate(record)}
+        if self.latency_periods and n:
+            signals.update(self._delay_run(t, out[:, len(record) :], record))
+        return Trace(t, signals)
 
     def state(self) -> dict[str, float]:
         """All state slots by name (SI, hinge frame unless the name says FRP)."""
@@ -1640,15 +1676,18 @@ class EmulatorBackend:
             self._noise_i,
             self._last_cmd,
             self._cmd.copy(),
+            tuple(self._pending),
+            self._delivered,
         )
 
     def restore_state(self, saved: tuple) -> None:
         """Return exactly to a :meth:`save_state` snapshot (same future for same inputs)."""
-        s, rng_state, nf, na, ni, last, cmd = saved
+        s, rng_state, nf, na, ni, last, cmd, pending, delivered = saved
         self._s = s.copy()
         self._rng.bit_generator.state = rng_state
         self._noise_f, self._noise_a, self._noise_i = nf.copy(), na.copy(), ni
         self._last_cmd, self._cmd = last, cmd.copy()
+        self._pending, self._delivered = deque(pending), delivered
 
     @property
     def params(self) -> np.ndarray:
@@ -1717,7 +1756,44 @@ class EmulatorBackend:
 
     def measurement(self) -> Measurement:
         """The latest measurement (what the last exchange returned)."""
+        if self.latency_periods:
+            assert self._delivered is not None
+            return self._delivered
         return self._measurement()
+
+    def _delay(self, now: Measurement) -> Measurement:
+        """The measurement of ``latency_periods`` periods before ``now``, arriving now."""
+        self._pending.append(now)
+        old = self._pending.popleft()
+        self._delivered = Measurement(
+            time_s=now.time_s,
+            hinge_angle_rad=old.hinge_angle_rad,
+            hinge_torque_Nm=old.hinge_torque_Nm,
+            hinge_rate_rad_s=old.hinge_rate_rad_s,
+            accel_frp_mps2=old.accel_frp_mps2,
+        )
+        return self._delivered
+
+    def _delay_run(self, t: np.ndarray, meas: np.ndarray, record: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """:meth:`run`'s ``MEAS_*`` columns (``meas``: one column per ``_MEAS_SLOTS``, as
+        taken) as delivered with the latency; the pending measurements move on."""
+        d = self.latency_periods
+        n = t.size
+        older = np.array(
+            [
+                [m.hinge_angle_rad, m.hinge_torque_Nm, m.hinge_rate_rad_s, m.accel_frp_mps2]
+                for m in self._pending
+            ]
+        ).reshape(d, len(_MEAS_SLOTS))
+        times = np.r_[[m.time_s for m in self._pending], t]
+        seq = np.concatenate([older, meas])  # every measurement in the order taken
+        delivered = seq[:n]
+        self._pending = deque(
+            Measurement(float(tk), *map(float, row)) for tk, row in zip(times[n:], seq[n:], strict=True)
+        )
+        last = delivered[-1]
+        self._delivered = Measurement(float(self._s[S.T]), *map(float, last))
+        return {nm: delivered[:, j].copy() for j, nm in enumerate(_MEAS_SLOTS) if nm in record}
 
     def _next_noise(self) -> tuple[np.ndarray, float]:
         if self._noise_i >= self._noise_a.size:
