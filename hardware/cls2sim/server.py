@@ -67,7 +67,7 @@ import struct
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -100,6 +100,7 @@ __all__ = [
     "ServerProcess",
     "run_server_process",
     "emulator_factory",
+    "EmulatorFactory",
     "main",
     "AXIS_STATE_OFF",
     "AXIS_STATE_INITIALISING",
@@ -122,14 +123,35 @@ STATE_CMD_FAULT_RESET = 3
 BackendFactory = Callable[[SpringProfile, "int | None"], Backend]
 
 
-def emulator_factory(profile: SpringProfile, seed: int | None = None) -> Backend:
-    """Build :class:`hardware.emulator.EmulatorBackend` for ``profile`` (picklable)."""
+def emulator_factory(
+    profile: SpringProfile, seed: int | None = None, overrides: Mapping[str, Any] | None = None
+) -> Backend:
+    """Build :class:`hardware.emulator.EmulatorBackend` for ``profile`` (picklable), with
+    ``overrides`` (:func:`hardware.overrides.apply_overrides`) applied to the configuration
+    after the profile is selected, so that ``profile.*`` overrides change the selected one."""
     import numpy as np
 
     from ..emulator import EmulatorBackend
+    from ..overrides import apply_overrides
     from ..params import EmulatorConfig
 
-    return EmulatorBackend(EmulatorConfig(profile=profile), rng=np.random.default_rng(seed))
+    cfg = apply_overrides(EmulatorConfig(profile=profile), overrides)
+    return EmulatorBackend(cfg, rng=np.random.default_rng(seed))
+
+
+@dataclass(frozen=True)
+class EmulatorFactory:
+    """:func:`emulator_factory` with fixed ``overrides`` (faults, mistunings of the unit under
+    test): a backend factory that survives pickling, for :func:`run_server_process`.
+
+    Every backend it builds, the one at start and those of a later profile select, gets the
+    overrides on top of its profile.
+    """
+
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+
+    def __call__(self, profile: SpringProfile, seed: int | None = None) -> Backend:
+        return emulator_factory(profile, seed, self.overrides)
 
 
 @dataclass(frozen=True)
@@ -460,6 +482,13 @@ class Cls2SimServer:
             "project conventions for [UNKNOWN] protocol items: %s",
             "; ".join(self.config.conventions()),
         )
+        if isinstance(self._factory, EmulatorFactory) or self._factory is emulator_factory:
+            from ..overrides import describe_overrides
+
+            log.info(
+                "emulated CLS overrides (unit under test): %s",
+                describe_overrides(getattr(self._factory, "overrides", None)),
+            )
         loop = self._serve_tcp_loop if tcp else self._serve_loop
         t = threading.Thread(target=loop, name=f"cls2sim-{self.config.transport}", daemon=True)
         self._threads = [t]
@@ -1003,7 +1032,10 @@ class Cls2SimServer:
     def _select_profile(self, profile: SpringProfile) -> None:
         angle = self.measurement.hinge_angle_rad
         old = self._backend
-        self._build_backend(profile, None)
+        try:
+            self._build_backend(profile, None)
+        except ValueError as e:  # e.g. overrides that do not fit this profile; nothing changed
+            raise _Reject(self.config.error_bad_value, f"profile {profile.name!r} rejected: {e}") from None
         angle = max(-self.backend.travel_rad, min(self.backend.travel_rad, angle))
         self._measurement = self.backend.reset(seed=self.config.seed, hinge_angle_rad=angle)
         if old is not None:
@@ -1280,9 +1312,12 @@ def run_server_process(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``serve [--host 127.0.0.1] [--port 15090] [--profile fly-by-wire] [--lockstep]``.
+    """``serve [--host 127.0.0.1] [--port 15090] [--profile fly-by-wire] [--lockstep]
+    [--cls-set PATH=VALUE ...]``.
 
     The project CLI's ``cls-env serve`` delegates here; a leading ``serve`` is optional.
+    A bad ``--cls-set`` ends the command with one line on stderr and status 2, before any
+    socket is opened.
     """
     import sys
 
@@ -1319,7 +1354,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--watchdog", type=float, default=ServerConfig.watchdog_s, help="watchdog time, s (0 = off)"
     )
     p.add_argument("--log-level", default="INFO", help="logging level (default %(default)s)")
+    p.add_argument(
+        "--cls-set",
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="override a field of the emulated CLS (the unit under test), repeatable: part.field of "
+        "hardware.params.EmulatorConfig, e.g. faults.latency_ms=20, faults.force_gain=1.15, "
+        "inner_loop.gain_scale=0.5; applied on top of the selected profile",
+    )
     a = p.parse_args(args_in)
+    overrides = _parse_overrides(p, a.cls_set, a.profile)
     logging.basicConfig(level=a.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     cfg = ServerConfig(
         host=a.host,
@@ -1331,8 +1376,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         watchdog_s=a.watchdog,
         transport=a.transport,
     )
-    Cls2SimServer(cfg).serve_forever()
+    Cls2SimServer(cfg, backend_factory=EmulatorFactory(overrides)).serve_forever()
     return 0
+
+
+def _parse_overrides(parser: argparse.ArgumentParser, texts: Sequence[str], profile: str) -> dict[str, Any]:
+    """``--cls-set`` options as an overrides dict, checked at once against the start profile's
+    configuration; a bad one exits with status 2 and one line. (A profile a client selects
+    later that the overrides do not fit is refused then, with status ``error_bad_value``.)"""
+    from ..overrides import parse_assignments
+    from ..params import EmulatorConfig
+
+    try:
+        return parse_assignments(texts, EmulatorConfig(profile=get_profile(profile)))
+    except ValueError as e:
+        msg = " ".join(str(e).split())  # one line
+        parser.exit(2, f"{parser.prog}: error: {msg}\n")
 
 
 if __name__ == "__main__":  # pragma: no cover
