@@ -20,6 +20,8 @@ import os
 
 import numpy as np
 
+from .options import add_cls_set
+
 
 def run_bench_loop(
     backend: str = "emulator",
@@ -30,6 +32,7 @@ def run_bench_loop(
     json_out: bool = False,
     message_id: bool = True,
     pin: bool = True,
+    cls_set: list[str] | None = None,
 ) -> dict:
     from cls_env.aircraft import HeaveModel
     from cls_env.gearing import Gearing
@@ -40,7 +43,14 @@ def run_bench_loop(
 
     if not (math.isfinite(seconds) and 0 < seconds <= 3600):
         raise ValueError(f"seconds must be in (0, 3600], got {seconds!r}")
-    cfg = EmulatorConfig()
+    from hardware.overrides import apply_overrides, parse_assignments
+
+    overrides = parse_assignments(cls_set)
+    if overrides and backend != "emulator":
+        raise ValueError(
+            "--cls-set changes the in-process emulator; for udp start cls-env serve --cls-set ..."
+        )
+    cfg = apply_overrides(EmulatorConfig(), overrides)
     server = None
     cpus = two_cpus() if pin else None
     old_affinity = os.sched_getaffinity(0) if cpus else None
@@ -132,11 +142,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", default=None, help="directory for the histogram PNG")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(
-        func=lambda a: (
+    add_cls_set(p)
+
+    def _run(a: argparse.Namespace) -> int:
+        try:
             run_bench_loop(
-                a.backend, a.seconds, a.host, a.port, a.out, a.json, not a.no_message_id, not a.no_pin
+                a.backend,
+                a.seconds,
+                a.host,
+                a.port,
+                a.out,
+                a.json,
+                not a.no_message_id,
+                not a.no_pin,
+                a.cls_set,
             )
-            and 0
-        )
-    )
+        except ValueError as exc:
+            p.error(str(exc))
+        return 0
+
+    p.set_defaults(func=_run)

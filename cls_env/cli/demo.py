@@ -13,6 +13,8 @@ import time
 
 import numpy as np
 
+from .options import add_cls_set
+
 PHASES = (
     # name, seconds, grip force N, ftr, trim (0 none, 1 up, 2 down)
     ("initialise + hands off", 3.0, 0.0, 0, 0),
@@ -25,13 +27,20 @@ PHASES = (
 )
 
 
-def run_demo(seed: int = 0, json_out: bool = False, profile: str = "fly-by-wire") -> int:
+def run_demo(
+    seed: int = 0, json_out: bool = False, profile: str = "fly-by-wire", cls_set: list[str] | None = None
+) -> int:
     import gymnasium as gym
 
     import cls_env  # noqa: F401  (registers the env)
 
     t0 = time.perf_counter()
-    env = gym.make("CLSCollective-v0", profile=profile, gust_intensity=0.0, task="hover")
+    from hardware.overrides import parse_assignments
+
+    env = gym.make(
+        "CLSCollective-v0", profile=profile, gust_intensity=0.0, task="hover",
+        cls_overrides=parse_assignments(cls_set) or None,
+    )  # fmt: skip
     obs, info = env.reset(seed=seed)
     u = env.unwrapped
     rows = []
@@ -108,4 +117,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--profile", default="fly-by-wire", choices=["fly-by-wire", "nextgen", "classic"])
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
-    p.set_defaults(func=lambda a: run_demo(a.seed, a.json, a.profile))
+    add_cls_set(p)
+
+    def _run(a: argparse.Namespace) -> int:
+        try:
+            return run_demo(a.seed, a.json, a.profile, a.cls_set)
+        except ValueError as exc:
+            p.error(str(exc))
+        return 2
+
+    p.set_defaults(func=_run)

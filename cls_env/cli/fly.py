@@ -12,6 +12,7 @@ import os
 from typing import Any
 
 from ..gust import LIGHT_TURBULENCE_SIGMA_W_MPS
+from .options import add_cls_set
 
 TASKS = ("hover", "vertical", "pirouette", "circuit")
 PILOT_CHOICES = ("ocm", "tracker", "release", "sweep", "retrim", "none")
@@ -306,11 +307,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--identified", metavar="FILE", default=None,
         help="cls-env identify --json output: adds the rendering-fidelity verdict (paper Figure 22)",
     )  # fmt: skip
-    p.add_argument(
-        "--cls-set", metavar="PATH=VALUE", action="append", default=[],
-        help="override a field of the emulated CLS (a fault), e.g. feel.reference_mass_kg=70 or "
-        "faults.latency_ms=120; repeatable",
-    )  # fmt: skip
+    add_cls_set(p)
 
     def _run(a: argparse.Namespace) -> int:
         try:

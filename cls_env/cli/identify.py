@@ -26,6 +26,7 @@ from pathlib import Path
 from hardware.params import PROFILES
 
 from ..identification.experiments import PAPER_DAMPING_SETTINGS
+from .options import add_cls_set
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -41,6 +42,17 @@ def _run(args: argparse.Namespace) -> int:
         print("cls-env identify: give exactly one of FILE, --synthetic or --backend", file=sys.stderr)
         return 2
     show = not args.json and sys.stderr.isatty()
+    from hardware.overrides import apply_overrides, parse_assignments
+
+    try:
+        cls_overrides = parse_assignments(args.cls_set)
+    except ValueError as exc:
+        print(f"cls-env identify: {exc}", file=sys.stderr)
+        return 2
+    if cls_overrides and (args.file is not None or args.backend == "udp"):
+        print("cls-env identify: --cls-set changes the emulated CLS; use it with --synthetic or --backend emulator",
+              file=sys.stderr)  # fmt: skip
+        return 2
     if args.file is not None:
         try:
             rec = Recording.load(args.file)
@@ -65,7 +77,7 @@ def _run(args: argparse.Namespace) -> int:
             from hardware.emulator import EmulatorBackend
             from hardware.params import EmulatorConfig
 
-            backend = EmulatorBackend(EmulatorConfig().with_profile(profile))
+            backend = EmulatorBackend(apply_overrides(EmulatorConfig().with_profile(profile), cls_overrides))
             name = "emulator"
             r = backend.config.lever.frp_radius_m
         else:
@@ -98,6 +110,8 @@ def _run(args: argparse.Namespace) -> int:
         print(f"cls-env identify: {exc}", file=sys.stderr)
         return 2
     result.metadata["wall_s"] = round(time.perf_counter() - t0, 2)
+    if cls_overrides:
+        result.metadata["cls_overrides"] = cls_overrides
     files: dict[str, str] = {}
     if args.out:
         files["json"] = str(write_json(result, Path(args.out) / "identification.json"))
@@ -154,4 +168,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--record", help="save the recording (.npz, or a directory for CSV)")
     p.add_argument("--out", help="directory for identification.json and the plots")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    add_cls_set(p)
     p.set_defaults(func=_run)
