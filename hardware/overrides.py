@@ -71,7 +71,9 @@ def _convert(path: str, value: Any, hint: Any) -> Any:
             return value.lower() in ("true", "1", "yes", "on")
         raise ValueError(f"{path} takes true or false, got {value!r}")
     if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if isinstance(value, bool):
+            raise ValueError(f"{path} takes a number, got {value!r}")
+        if not isinstance(value, (int, float)):
             try:
                 value = float(value)  # a string from the command line
             except (TypeError, ValueError):

@@ -49,13 +49,7 @@ def test_overrides_set_fields_of_parts_and_leave_the_given_config_alone():
         ("faults", 1),  # a part needs a field
         ("sensor_noise.x", True),  # a plain field has none
         ("faults.force_gain", "abc"),  # wrong type
-        pytest.param(
-            "faults.force_gain",
-            True,  # a bool is not a number
-            marks=pytest.mark.xfail(
-                reason="hardware.overrides._convert turns a bool into 1.0 for a float field"
-            ),
-        ),
+        ("faults.force_gain", True),  # a bool is not a number
         ("sensor_noise", "maybe"),
         ("rates.loop_hz", 2500.5),  # not an integer
         ("faults.force_gain", 7.0),  # rejected by FaultParams (0.5-2)
