@@ -39,12 +39,14 @@ FAULTS = {
     "detent x3": ({"profile.detent_half_width_mm": 1.5}, "sweep", "force", "max 4.8 N"),
     "backlash 3 mm": ({"lever.backlash_mm": 3.0}, "sweep", "force", "mean 2.2 N, max 11 N"),
     "inner loop gain x0.1": ({"inner_loop.gain_scale": 0.1}, "sweep", "force", "max 5.5 N"),
-    "load cell gain 1.15": ({"faults.force_gain": 1.15}, "sweep", "force", ""),
+    "gradient +60 %": ({"profile.gradient_N_per_mm": 0.272}, "sweep", "force", "max 2.1 N"),
+    "load cell gain 1.15": ({"faults.force_gain": 1.15}, "sweep", "force", "mean 0.94 N"),
+    "reply latency 120 ms": ({"faults.latency_ms": 120.0}, "sweep", "force", "mean 4.1 N"),
     "torque 0.75 N m at 15 Hz": (
         {"faults.torque_disturbance_Nm": 0.75, "faults.torque_disturbance_hz": 15.0},
         "sweep",
         "vibration",
-        "",
+        "0.113 m/s^2",
     ),
 }
 #: run in every test run (the rest are slow)
@@ -116,6 +118,28 @@ def test_acceptance_command_reports_fail_for_a_light_lever_and_pass_without(caps
     assert bad["reference"] == good["reference"] == "spec" and good["force_source"] == "grip"
     assert bad["cls_overrides"] == {"feel.reference_mass_kg": 70}
     assert bad["spec"]["mass_kg"] == good["spec"]["mass_kg"] == 100.0  # overrides never touch the spec
+
+
+def test_a_load_cell_bias_is_absorbed_at_calibration_and_a_drift_after_it_fails():
+    # the host estimates its weight profile from trim ramps on the unit as it is: a constant
+    # bias then sits in the table and cancels; a bias that appears after the calibration is
+    # a fault the verdict must see
+    import gymnasium as gym
+
+    from cls_env.env import _gravity_table_for
+    from hardware.params import EmulatorConfig
+    from pilots.flight import fly_setup_for
+
+    setup = fly_setup_for("sweep", FlightSetup(task="hover", cls_overrides={"faults.force_bias_N": 2.0}))
+    at_calibration = fly(setup, "sweep", 0).metrics.force_error
+    assert at_calibration.status == "pass", at_calibration
+    healthy_table = _gravity_table_for(EmulatorConfig())
+    env = gym.make("CLSCollective-v0", **setup.env_kwargs(), gravity_table=healthy_table)
+    try:
+        drifted = fly(setup, "sweep", 0, env=env).metrics.force_error
+    finally:
+        env.close()
+    assert drifted.status == "fail" and drifted.mean_N > 1.5, drifted  # about the 2 N of bias
 
 
 def test_overrides_never_change_the_spec_or_the_pilots_briefing():
