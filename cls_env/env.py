@@ -116,7 +116,7 @@ class CLSCollectiveEnv(gym.Env):
     friction_N=1.0, start="flight", starting_trim=0.5, gust_intensity=0.772, task="hover",
     control_hz=1000, agent_hz=100, action_mode="force", max_grip_force_N=100.0,
     arm_mass_kg=2.0, arm_damping_Ns_per_m=15.0, arm_stiffness_N_per_m=300.0,
-    render_mode=None)``
+    render_mode=None, feel_spec=None, identified=None, cls_overrides=None)``
 
     * ``profile``: ``"fly-by-wire"``, ``"nextgen"``, ``"classic"`` (paper Table 2) or a
       :class:`hardware.params.SpringProfile`.

@@ -224,3 +224,45 @@ def test_every_task_builds_and_steps(task):
     assert np.isfinite(r)
     env = gym.make("CLSCollective-v0", task="pirouette", task_options={"variant": "ftr_held"})
     env.reset(seed=0)
+
+
+def test_episode_end_carries_the_verdicts_against_the_spec(tmp_path):
+    import json
+
+    from cls_env.feel_spec import FeelSpec
+
+    path = FeelSpec.nominal("fly-by-wire").replace(mass_kg=70.0).save(tmp_path / "light.json")
+    env = gym.make(
+        "CLSCollective-v0", task="hover", task_options={"hold_s": 4.0}, record=True, feel_spec=str(path)
+    )
+    try:
+        assert env.unwrapped.feel_spec.mass_kg == 70.0  # from the file, the unit unchanged
+        assert env.unwrapped.emulator_config.feel.reference_mass_kg == 98.0
+        env.reset(seed=0)
+        a = {"grip_force": np.array([0.12], np.float32), "ftr": 0, "ptr": 0, "trim": 0}
+        done, info = False, {}
+        while not done:
+            _, _, term, trunc, info = env.step(a)
+            done = term or trunc
+            if not done:
+                assert "fidelity" not in info
+        v = info["fidelity"]
+        json.dumps(v, allow_nan=False)
+        assert v["reference"] == "spec" and v["force_source"] == "grip" and v["rendering_fidelity"] is None
+        assert v["force_error_status"] in ("pass", "fail", "insufficient")
+        assert v["vibration_status"] == "pass"
+    finally:
+        env.close()
+
+
+def test_identified_reference_refuses_a_damping_setting_it_does_not_cover():
+    import json
+    from pathlib import Path
+
+    ident = Path(__file__).parent.parent / "fixtures" / "identified_fly-by-wire_seed0.json"
+    with pytest.raises(ValueError, match="outside the identified settings"):
+        gym.make("CLSCollective-v0", damping_setting=0.8, identified=str(ident))
+    with pytest.raises(ValueError, match="not the JSON of cls-env identify"):
+        gym.make("CLSCollective-v0", identified=str(Path(__file__)))
+    env = gym.make("CLSCollective-v0", identified=json.loads(ident.read_text()))
+    env.close()
