@@ -52,6 +52,15 @@ below the corner remain. What the filter hides above 3 Hz the vibration check ju
   else ``"pass"`` if mean <= the spec's mean limit (0.5 N) and max <= its max limit (2 N);
   else ``"fail"``.
 
+* **timing**: a unit whose replies arrive late (a reply latency) shows the motion later than
+  the grip force that caused it; compared sample by sample, a 15 ms skew already reads as a
+  feel error (the 100 kg mass makes the force a steep function of time). So the grip force is
+  first delayed by the **measurement lag** (:func:`measurement_lag`: the shift that best
+  aligns the load cell's rate of change with the grip force's, found without any feel model,
+  so a wrong mass or spring cannot hide in it), and the lag itself is judged against Part
+  60's transport-delay limit for Levels C and D (100 ms): ``measurement_lag_ms``,
+  ``measurement_lag_status``. The healthy emulator shows 1 ms (one control period).
+
 *Spec conformance* (``reference: "spec"``) uses the spec's spring, damping map, mass, friction
 and weight mode. *Rendering fidelity* (``reference: "identified"``) uses the identified damping,
 friction, mass and gravity profile (:func:`identified_feel`), the spring and tolerances of the
@@ -112,6 +121,7 @@ __all__ = [
     "force_error",
     "vibration",
     "identified_feel",
+    "measurement_lag",
     "workload",
     "performance",
     "evaluate_run",
@@ -259,6 +269,13 @@ class RunMetrics:
     duration_s: float
     vibration: Vibration | None = None
     rendering: ForceError | None = None
+    #: how much later the measurements arrived than the grip force (:func:`measurement_lag`)
+    measurement_lag_s: float = 0.0
+
+    @property
+    def lag_status(self) -> str:
+        """``"pass"`` if the measurement lag is within Part 60's 100 ms, else ``"fail"``."""
+        return "pass" if self.measurement_lag_s <= MEASUREMENT_LAG_LIMIT_S + 1e-9 else "fail"
 
     @property
     def performance(self) -> str:
@@ -273,7 +290,7 @@ class RunMetrics:
             ok = ok and self.vibration.status == "pass"
         if self.rendering is not None:
             ok = ok and self.rendering.passed
-        return ok
+        return ok and self.lag_status == "pass"
 
     def as_json(self) -> dict[str, Any]:
         """The verdict keys of the module docstring (JSON-ready, no NaN)."""
@@ -293,6 +310,9 @@ class RunMetrics:
             else Vibration(math.nan, math.nan, math.nan, "unavailable", 0.0).as_json()
         )
         out.update(vib)
+        out["measurement_lag_ms"] = round(self.measurement_lag_s * 1e3, 3)
+        out["measurement_lag_limit_ms"] = MEASUREMENT_LAG_LIMIT_S * 1e3
+        out["measurement_lag_status"] = self.lag_status
         return out
 
     def as_row(self) -> dict[str, Any]:
@@ -313,6 +333,7 @@ class RunMetrics:
         v = self.vibration
         row["vibration_rms_mps2"] = v.rms_mps2 if v is not None else math.nan
         row["vibration_status"] = v.status if v is not None else "unavailable"
+        row["measurement_lag_ms"] = self.measurement_lag_s * 1e3
         row.update(asdict(self.workload))
         row["performance"] = self.performance
         row["complete"] = bool(self.score.complete) if self.score is not None else False
@@ -415,6 +436,36 @@ def _check_table(gravity_table) -> tuple[np.ndarray, np.ndarray]:
     return gx, gG
 
 
+#: the longest reply lag looked for, s
+MAX_LAG_S = 1.0
+#: Part 60's transport delay limit for Levels C and D: the measurement lag a verdict accepts, s
+MEASUREMENT_LAG_LIMIT_S = 0.1
+
+
+def measurement_lag(rec: Mapping[str, np.ndarray], max_lag_s: float = MAX_LAG_S) -> float:
+    """How much later the measurements arrive than the grip force was applied [s].
+
+    The grip force and the hinge load cell see the same hand: the lag is the shift (0 to
+    ``max_lag_s``, whole control periods) that best aligns the load cell's rate of change with
+    the grip force's (cross-correlation). It uses no feel model, so a wrong mass, spring or
+    damping cannot hide in it. 0 where there is no grip force or no load-cell reading.
+    """
+    if "force_frp_N" not in rec or "grip_force_applied_N" not in rec:
+        return 0.0
+    a = _arrays(rec, ("time_s", "force_frp_N", "grip_force_applied_N"))
+    t = a["time_s"]
+    dt = float(np.median(np.diff(t)))
+    g = np.diff(a["grip_force_applied_N"])
+    f = np.diff(a["force_frp_N"])
+    if not (np.all(np.isfinite(f)) and np.any(g != 0.0)):
+        return 0.0
+    n = g.size
+    nmax = min(int(round(max_lag_s / dt)), n - 1)
+    size = 1 << int(np.ceil(np.log2(2 * n)))
+    xc = np.fft.irfft(np.fft.rfft(f, size) * np.conj(np.fft.rfft(g, size)), size)[: nmax + 1]
+    return float(np.argmax(xc)) * dt
+
+
 def force_comparison(
     rec: Mapping[str, np.ndarray],
     spec: FeelSpec,
@@ -423,12 +474,17 @@ def force_comparison(
     gravity_table: tuple[Any, Any],
     force_source: str = "grip",
     corner_hz: float = CORNER_HZ,
+    lag_s: float | None = None,
 ) -> dict[str, np.ndarray]:
     """The filtered pilot force and the reference of ``spec`` per sample (module docstring).
 
+    A grip force (``"grip"``, ``"injected"``) is first delayed by the measurement lag
+    (:func:`measurement_lag`, or ``lag_s``) so that it meets the measurements it caused: a unit
+    whose replies arrive late is judged on its feel, and its lag by the timing check.
+
     Returns arrays ``time_s``, ``pilot_N`` (``H F_pilot``), ``reference_N`` (``H F_ref``),
     ``band_N`` (the set-valued friction's half-width through ``H``), ``error_N`` (band-aware
-    absolute error), ``velocity_mps`` (``H v``) and ``acceleration_mps2``.
+    absolute error), ``velocity_mps`` (``H v``) and ``acceleration_mps2``, and ``lag_s``.
     """
     if not isinstance(spec, FeelSpec):
         raise ValueError(f"spec must be a FeelSpec, got {type(spec).__name__}")
@@ -437,6 +493,13 @@ def force_comparison(
     f_pilot = _pilot_force(rec, force_source, (gx, gG))
     t = a["time_s"]
     dt = float(np.median(np.diff(t)))
+    if force_source == "load_cell":
+        lag_s = 0.0  # the load cell shares the measurements' clock
+    elif lag_s is None:
+        lag_s = measurement_lag(rec)
+    k = int(round(lag_s / dt))
+    if k > 0:
+        f_pilot = np.r_[np.full(k, f_pilot[0]), f_pilot[:-k]]
     x = a["position_frp_m"]
     v_raw = a["velocity_measured_frp_mps"]
     if not np.all(np.isfinite(v_raw)):
@@ -465,6 +528,7 @@ def force_comparison(
         "error_N": err,
         "velocity_mps": v_f,
         "acceleration_mps2": a_f,
+        "lag_s": np.float64(k * dt),
     }
 
 
@@ -477,6 +541,7 @@ def force_error(
     force_source: str = "grip",
     reference: str = "spec",
     note: str = "",
+    lag_s: float | None = None,
 ) -> ForceError:
     """The force error of a run against ``spec`` (module docstring).
 
@@ -495,10 +560,13 @@ def force_error(
         ``"grip"``, ``"injected"`` or ``"load_cell"`` (module docstring).
     reference, note : str
         Labels carried into the result.
+    lag_s : float, optional
+        The measurement lag to align the grip force by (default: :func:`measurement_lag`).
     """
     cmp = force_comparison(
-        rec, spec, damping_setting=damping_setting, gravity_table=gravity_table, force_source=force_source
-    )
+        rec, spec, damping_setting=damping_setting, gravity_table=gravity_table, force_source=force_source,
+        lag_s=lag_s,
+    )  # fmt: skip
     a = _arrays(rec, _COMPARE)
     t = a["time_s"]
     dur = _durations(t)
@@ -736,9 +804,11 @@ def evaluate_run(
     host's ``friction_setting`` (CLS units). ``task`` adds the performance grade.
     """
     score = performance(rec, task, agent_hz) if task is not None else None
+    lag = measurement_lag(rec) if force_source != "load_cell" else 0.0
     fe = force_error(
-        rec, spec, damping_setting=damping_setting, gravity_table=gravity_table, force_source=force_source
-    )
+        rec, spec, damping_setting=damping_setting, gravity_table=gravity_table, force_source=force_source,
+        lag_s=lag,
+    )  # fmt: skip
     rendering = None
     if identified is not None:
         if friction_setting is None:
@@ -748,9 +818,9 @@ def evaluate_run(
         )
         rendering = force_error(
             rec, feel, damping_setting=damping_setting, gravity_table=table, force_source=force_source,
-            reference="identified", note=note,
+            reference="identified", note=note, lag_s=lag,
         )  # fmt: skip
     vib = vibration(rec, spec, force_source=force_source, gravity_table=gravity_table)
     wl = workload(rec, agent_hz, score)
     t = np.asarray(rec["time_s"], dtype=float)
-    return RunMetrics(fe, wl, score, float(t[-1]), vib, rendering)
+    return RunMetrics(fe, wl, score, float(t[-1]), vib, rendering, lag)

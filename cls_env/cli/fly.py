@@ -260,6 +260,11 @@ def _human(s: dict[str, Any]) -> str:
         f"({_n(s['vibration_rms_N'], '.2f', ' N')}; limit {_n(s['vibration_limit_mps2'], '.3f', ' m/s^2')}): "
         f"{s['vibration_status'].upper()}"
     )
+    lines.append(
+        f"  measurement lag    : {s['measurement_lag_ms']:.0f} ms after the grip force (limit "
+        f"{s['measurement_lag_limit_ms']:.0f} ms, Part 60 transport delay): {s['measurement_lag_status'].upper()}"
+    )
+    lines.append(f"  verdict: {'PASS' if s['passed'] else 'FAIL'}")
     lines.append(f"  performance: {s['performance']}")
     for q, r in s["standards"].items():
         lines.append(f"    {q:10s} {r['value']:8.2f} {r['unit']:3s} {r['grade']}")

@@ -276,6 +276,27 @@ def test_identified_reference_exact_interpolated_and_refused():
         identified_feel({"gravity": {}}, SPEC, 0.1, 10.0)
 
 
+def test_measurement_lag_is_found_from_the_load_cell_and_the_grip_force_aligned():
+    from cls_env.fidelity import measurement_lag
+
+    rec = _sweep()
+    rng = np.random.default_rng(1)
+    # a hand with some tremor, as the load cell reads it (the same force, same clock)
+    rec["grip_force_applied_N"] = rec["grip_force_applied_N"] + 0.3 * rng.standard_normal(30_000)
+    rec["force_frp_N"] = rec["grip_force_applied_N"].copy()
+    assert measurement_lag(rec) == 0.0
+    late = {k: v.copy() for k, v in rec.items()}
+    for k in ("position_frp_m", "velocity_measured_frp_mps", "force_frp_N", "accelerometer_frp_mps2"):
+        late[k] = np.r_[np.full(80, late[k][0]), late[k][:-80]]  # replies 80 ms late
+    assert measurement_lag(late) == pytest.approx(0.080)
+    assert _fe(late).status == "pass"  # aligned: the feel is right
+    assert _fe(late, lag_s=0.0).status == "fail"  # sample by sample the skew reads as a feel error
+    # a wrong mass is not absorbed by the alignment (the lag uses no feel model)
+    heavy = _sweep(spec=SPEC.replace(mass_kg=70.0))
+    heavy["force_frp_N"] = heavy["grip_force_applied_N"].copy()
+    assert measurement_lag(heavy) == 0.0 and _fe(heavy).status == "fail"
+
+
 def test_force_comparison_rejects_bad_inputs():
     rec = _sweep(5000)
     with pytest.raises(ValueError, match="FeelSpec"):

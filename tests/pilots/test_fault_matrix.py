@@ -29,7 +29,8 @@ IDENTIFIED = json.loads(
 FLIGHTS = {"sweep": ("hover", "sweep"), "ocm": ("vertical", "ocm")}
 
 #: fault id -> (overrides, flight, check, figure); check "force" is spec conformance (mean or
-#: max beyond the spec's limit), "vibration" the 5-50 Hz check. Measured 2026-12-16, seed 0.
+#: max beyond the spec's limit), "vibration" the 5-50 Hz check, "lag" the measurement lag
+#: against Part 60's 100 ms. Measured 2026-12-16, seed 0.
 FAULTS = {
     "mass -30 %": ({"feel.reference_mass_kg": 68.6}, "sweep", "force", "mean 3.9 N"),
     "damping x2": ({"feel.damping_base_Ns_per_mm": 0.02928}, "sweep", "force", "mean 2.3 N"),
@@ -41,7 +42,7 @@ FAULTS = {
     "inner loop gain x0.1": ({"inner_loop.gain_scale": 0.1}, "sweep", "force", "max 5.5 N"),
     "gradient +60 %": ({"profile.gradient_N_per_mm": 0.272}, "sweep", "force", "max 2.1 N"),
     "load cell gain 1.15": ({"faults.force_gain": 1.15}, "sweep", "force", "mean 0.94 N"),
-    "reply latency 120 ms": ({"faults.latency_ms": 120.0}, "sweep", "force", "mean 4.1 N"),
+    "reply latency 120 ms": ({"faults.latency_ms": 120.0}, "sweep", "lag", "lag 121 ms"),
     "torque 0.75 N m at 15 Hz": (
         {"faults.torque_disturbance_Nm": 0.75, "faults.torque_disturbance_hz": 15.0},
         "sweep",
@@ -72,12 +73,16 @@ def test_fault_fails_its_flight_check(fault, capsys):
     with capsys.disabled():
         print(
             f"\n{fault:26s} {flight:5s}: force mean {fe.mean_N:.3f} / {fe.mean_limit_N} N, max {fe.max_N:.3f} / "
-            f"{fe.max_limit_N} N ({fe.status}); vibration {vib.rms_mps2:.4f} / {vib.limit_mps2} m/s^2 ({vib.status})"
+            f"{fe.max_limit_N} N ({fe.status}); vibration {vib.rms_mps2:.4f} / {vib.limit_mps2} m/s^2 ({vib.status}); "
+            f"lag {m.measurement_lag_s * 1e3:.0f} ms ({m.lag_status})"
         )
     assert not m.passed
     if check == "force":
         assert fe.status == "fail"
         assert fe.mean_N > fe.mean_limit_N or fe.max_N > fe.max_limit_N
+    elif check == "lag":
+        assert m.lag_status == "fail" and m.measurement_lag_s > 0.1
+        assert fe.status == "pass", fe  # aligned by the lag, the feel itself is right
     else:
         assert vib.status == "fail" and vib.rms_mps2 > vib.limit_mps2
 
@@ -94,6 +99,7 @@ def test_healthy_unit_passes_every_flight_verdict_on_ten_seeds(flight):
             assert m.force_error.status == "pass", (seed, m.force_error)
             assert m.vibration.status == "pass", (seed, m.vibration)
             assert m.rendering is not None and m.rendering.status == "pass", (seed, m.rendering)
+            assert m.lag_status == "pass" and m.measurement_lag_s <= 0.002, (seed, m.measurement_lag_s)
             worst["mean"] = max(worst["mean"], m.force_error.mean_N)
             worst["max"] = max(worst["max"], m.force_error.max_N)
             worst["vib"] = max(worst["vib"], m.vibration.rms_mps2)
@@ -105,6 +111,12 @@ def test_healthy_unit_passes_every_flight_verdict_on_ten_seeds(flight):
     assert worst["mean"] < 0.5 * SPEC.force_error_mean_limit_N, worst
     assert worst["max"] < 0.5 * SPEC.force_error_max_limit_N, worst
     assert worst["vib"] < 0.6 * SPEC.vibration_limit_mps2, worst
+
+
+def test_a_reply_latency_inside_part_60_passes():
+    m = _fly("sweep", {"faults.latency_ms": 50.0})
+    assert m.passed, (m.force_error, m.measurement_lag_s)
+    assert m.measurement_lag_s == pytest.approx(0.051, abs=0.002)  # 50 ms + the one period of a healthy unit
 
 
 def test_acceptance_command_reports_fail_for_a_light_lever_and_pass_without(capsys):
