@@ -1,9 +1,12 @@
 """Automated control-feel qualification of the CLS (14 CFR Part 60, Appendix C, helicopter
-collective; PARAMETERS §7) and tuning of its inner loop.
+collective; PARAMETERS §7) against a feel spec (:class:`cls_env.feel_spec.FeelSpec`, never the
+unit's own configuration), and tuning of its inner loop.
 
 * :mod:`.standard` -- the tolerances and how "X or Y %" is read.
-* :mod:`.reference` -- the reference: the configured feel model, or a recorded CSV.
-* :mod:`.rig` -- scripted procedures on any backend through the simulator host.
+* :mod:`.reference` -- the reference: the spec's feel, or a recorded CSV.
+* :mod:`.rig` -- scripted procedures on any backend through the simulator host, which knows
+  the spec and the documented calibration, not the unit's internals.
+* :mod:`.provenance` -- the report header: date, tool version, unit, spec.
 * :mod:`.metrics` -- free-response figures, freeplay, delay.
 * :mod:`.procedures` -- the five tests and the runner.
 * :mod:`.results`, :mod:`.report` -- verdicts with margins; JSON, Markdown, HTML, PNG.
@@ -12,7 +15,7 @@ collective; PARAMETERS §7) and tuning of its inner loop.
 Example
 -------
 >>> from cls_env.qualification import qualify_emulator, write_report
->>> report = qualify_emulator()  # doctest: +SKIP
+>>> report = qualify_emulator(cls_overrides={"feel.reference_mass_kg": 70})  # doctest: +SKIP
 >>> report.passed, write_report(report, "qualification")  # doctest: +SKIP
 """
 
@@ -21,6 +24,7 @@ from .procedures import (
     TEST_NAMES,
     QualificationOptions,
     ReleaseResponse,
+    as_spec,
     control_dynamics,
     dynamics_checks,
     freeplay,
@@ -53,6 +57,7 @@ __all__ = [
     "ReleaseResponse",
     "RigTrace",
     "TestResult",
+    "as_spec",
     "band",
     "control_dynamics",
     "dynamics_checks",

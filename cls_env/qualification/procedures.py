@@ -26,6 +26,16 @@ test                procedure (friction off unless stated, "trim on" = spring ac
                     model's own delay belongs to the aircraft and is not included.
 =================== ==========================================================================
 
+The reference. Every test compares the unit under test with the **required feel**, a
+:class:`~cls_env.feel_spec.FeelSpec` (default: the nominal spec of the profile selected,
+``FeelSpec.nominal``), never with the unit's own configuration: its spring, its damping
+map at each damping setting, its mass (:meth:`ReferenceFeel.from_spec`); friction is
+commanded off and the reference has none (the spec's friction is not what these tests
+measure). A recorded reference CSV (``reference=``) replaces the spec's spring in the
+static sweep and gives the freeplay reference. Faults and mistunings go into the *unit*
+(``cls_overrides``, ``--cls-set``), after the profile is selected; they never change the
+spec.
+
 Displacements "25 % and 50 % of travel" are read as fractions of the travel available from
 the anchor to the stop (half travel with the anchor at mid travel): a release from 50 % of
 the full throw would start at the stop.
@@ -39,9 +49,19 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from hardware.params import EmulatorConfig, SpringProfile, get_profile
+from hardware.overrides import apply_overrides
+from hardware.params import PROFILES, EmulatorConfig, SpringProfile, get_profile
 
-from .metrics import FreeResponse, free_response, freeplay_from_cycle, linear_rate, threshold_delay
+from ..feel_spec import FeelSpec
+from .metrics import (
+    FreeResponse,
+    first_crossing_time,
+    free_response,
+    freeplay_from_cycle,
+    linear_rate,
+    threshold_delay,
+)
+from .provenance import report_header
 from .reference import ReferenceCurve, ReferenceFeel
 from .results import Check, QualificationReport, TestResult
 from .rig import QualificationRig
@@ -60,6 +80,7 @@ __all__ = [
     "transport_delay",
     "run_qualification",
     "qualify_emulator",
+    "as_spec",
 ]
 
 TEST_NAMES = ("static_sweep", "control_dynamics", "trim_rate", "freeplay", "transport_delay")
@@ -80,7 +101,7 @@ class QualificationOptions:
     sweep_speed_mm_per_s:
         Lever speed on the gradient during the static sweep, mm/s.
     lever_mass_kg:
-        Added to the reference mass in the reference feel (see ``ReferenceFeel.from_settings``).
+        Added to the spec's mass in the reference feel (see ``ReferenceFeel.from_spec``).
     breakout_extra_mm:
         Breakout is read where the lever has left the detent by this much, mm.
     stop_exclusion_mm:
@@ -155,7 +176,7 @@ def static_sweep(
     f = tr.grip_force_N
     if reference is None:
         xr, _ = feel.simulate(hand, rig.dt, feel.anchor_m, 0.0)
-        ref = ReferenceCurve(xr - feel.anchor_m, hand, branch, source="configured feel model")
+        ref = ReferenceCurve(xr - feel.anchor_m, hand, branch, source="feel spec")
     else:
         ref = reference
     d_b = prof.detent_half_width_m + opt.breakout_extra_mm * 1e-3
@@ -504,7 +525,7 @@ def freeplay(
     if reference_freeplay_m is None:
         xr, _ = feel.simulate(hand, rig.dt, feel.anchor_m, 0.0)
         ref_fp, _, _ = freeplay_from_cycle(hand[skip:], xr[skip:], fa)
-        src = "configured feel model (no freeplay)"
+        src = "feel spec (no freeplay)"
     else:
         ref_fp, src = float(reference_freeplay_m), "recorded reference"
     checks = [
@@ -566,51 +587,87 @@ def transport_delay(
             f"largest delay over thresholds ({detail}); limit {tol.transport_delay_s * 1e3:.0f} ms",
         )
     ]
+    # for the plot: times from the step (it acts from the start of the first period of
+    # ``tr``, which ends at tr.time_s[0]) at which each signal passes each threshold
+    t_rel = t - (tr.time_s[0] - rig.dt)
+    sgn = 1.0 if lev[-1] - lev[0] >= 0 else -1.0
+    lever_x = [first_crossing_time(t_rel, sgn * (lev - lev[0]), a) for a in th]
+    out_x = [first_crossing_time(t_rel, sgn * (coll - coll[0]), a) for a in th]
     return TestResult(
         "transport_delay",
         checks,
-        [f"lever signal: {lever_src}"],
-        {"t_s": t - t[0], "lever_mm": lev * 1e3, "collective_mm": coll * 1e3},
+        [
+            f"lever signal: {lever_src}",
+            f"grip-force step to {f_step:.1f} N (preload + {step_over_preload_N:g} N)",
+        ],
+        {
+            "t_s": t_rel,
+            "lever_mm": lev * 1e3,
+            "collective_mm": coll * 1e3,
+            "thresholds_mm": np.asarray(thresholds_mm, float),
+            "lever_cross_s": np.array(lever_x),
+            "output_cross_s": np.array(out_x),
+            "limit_s": tol.transport_delay_s,
+        },
     )
 
 
 # ------------------------------------------------------------------------------- the runner
+def as_spec(
+    spec: FeelSpec | SpringProfile | str | None, default_profile: SpringProfile | str = "fly-by-wire"
+) -> FeelSpec:
+    """``spec`` as a :class:`FeelSpec`: a spec is returned as is; a profile (name or
+    :class:`SpringProfile`) or None gives the nominal spec of that profile (None: of
+    ``default_profile``). A documented profile is taken by its name (``PROFILES``), so
+    that a unit's overridden spring never becomes its own reference."""
+    if isinstance(spec, FeelSpec):
+        return spec
+    p = default_profile if spec is None else spec
+    if isinstance(p, SpringProfile) and p.name in PROFILES:
+        p = p.name
+    if isinstance(p, (str, SpringProfile)):
+        return FeelSpec.nominal(p)
+    raise ValueError(f"spec must be a FeelSpec, a profile name or a SpringProfile, got {spec!r}")
+
+
 def run_qualification(
     rigs: Callable[[float], QualificationRig],
-    profile: SpringProfile,
+    spec: FeelSpec | SpringProfile | str,
     *,
     options: QualificationOptions | None = None,
     tolerances: Part60Tolerances | None = None,
     reference: ReferenceCurve | None = None,
-    reference_mass_kg: float = 100.0,
     config: dict | None = None,
+    header: dict | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> QualificationReport:
-    """Run the qualification tests.
+    """Run the qualification tests of a unit against a feel spec.
 
     Parameters
     ----------
     rigs:
-        ``rigs(damping_setting)`` returns a rig configured for that damping setting.
-    profile:
-        The configured spring profile.
+        ``rigs(damping_setting)`` returns a rig on the unit under test, commanded to that
+        damping setting.
+    spec:
+        The required feel (:class:`FeelSpec`); a profile name or :class:`SpringProfile`
+        means its nominal spec. The reference feels are built from it
+        (:meth:`ReferenceFeel.from_spec`), never from the unit.
     options, tolerances:
         Procedure settings and the Part 60 tolerances.
     reference:
-        A recorded static reference (``static_sweep``, and its freeplay); default: the
-        configured feel model.
-    reference_mass_kg:
-        The configured reference mass (plus ``options.lever_mass_kg``).
+        A recorded static reference (``static_sweep``, and its freeplay); default: the spec.
     config:
-        Description of the run stored in the report.
+        Description of the run stored in the report (``report.config``).
+    header:
+        Provenance (:func:`~.provenance.report_header`); default: a header naming the
+        spec, with the unit unknown.
     """
     opt = options or QualificationOptions()
     tol = tolerances or Part60Tolerances()
+    spec = as_spec(spec)
 
     def feels(s: float) -> ReferenceFeel:
-        return ReferenceFeel.from_settings(
-            profile, s, reference_mass_kg=reference_mass_kg, lever_mass_kg=opt.lever_mass_kg
-        )
+        return ReferenceFeel.from_spec(spec, s, lever_mass_kg=opt.lever_mass_kg)
 
     s0 = opt.damping_settings[0]
     cache: dict[float, QualificationRig] = {}
@@ -636,44 +693,81 @@ def run_qualification(
         elif name == "transport_delay":
             results.append(transport_delay(rig_for(s0), feels(s0), tol))
     cfg = dict(config or {})
-    cfg.setdefault("profile", profile.name)
     cfg["options"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(opt).items()}
     cfg["tolerances"] = asdict(tol)
-    cfg["reference"] = reference.source if reference is not None else "configured feel model"
-    return QualificationReport(results, cfg)
+    cfg["reference"] = reference.source if reference is not None else "feel spec"
+    hdr = (
+        dict(header)
+        if header is not None
+        else report_header(
+            backend="unknown", profile=spec.name, damping_settings=opt.damping_settings, spec=spec
+        )
+    )
+    return QualificationReport(results, cfg, hdr)
 
 
 def qualify_emulator(
     config: EmulatorConfig | None = None,
     *,
     profile: str | SpringProfile | None = None,
+    spec: FeelSpec | None = None,
+    spec_file: str | None = None,
+    cls_overrides: dict | None = None,
     options: QualificationOptions | None = None,
     tolerances: Part60Tolerances | None = None,
     reference: ReferenceCurve | None = None,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
 ) -> QualificationReport:
-    """Qualify the in-process emulated CLS (``config``, with ``profile`` if given)."""
+    """Qualify the in-process emulated CLS against a feel spec.
+
+    Parameters
+    ----------
+    config:
+        The unit under test (default ``EmulatorConfig()``).
+    profile:
+        The profile the host selects on the unit (default: the config's).
+    spec:
+        The required feel; default the nominal spec of the selected profile
+        (:func:`as_spec`).
+    spec_file:
+        The file ``spec`` was read from, for the report header.
+    cls_overrides:
+        ``{"part.field": value}`` applied to the unit *after* the profile is selected
+        (:func:`hardware.overrides.apply_overrides`: faults, mistunings); they never change
+        the spec.
+    seed:
+        Sensor-noise seed of the unit.
+    """
     cfg = config if config is not None else EmulatorConfig()
     if profile is not None:
         cfg = cfg.with_profile(get_profile(profile))
+    selected = cfg.profile
+    spec = as_spec(spec, selected)
+    cfg = apply_overrides(cfg, cls_overrides)
+    opt = options or QualificationOptions()
 
     def rigs(s: float) -> QualificationRig:
-        return QualificationRig.emulator(cfg, damping_setting=s, seed=seed)
+        return QualificationRig.emulator(cfg, spec=spec, damping_setting=s, seed=seed)
 
-    desc = {
-        "backend": "emulator",
-        "seed": seed,
-        "inner_loop": asdict(cfg.inner_loop),
-        "backlash_mm": cfg.lever.backlash_mm,
-    }
+    header = report_header(
+        backend="emulator",
+        profile=selected.name,
+        damping_settings=opt.damping_settings,
+        spec=spec,
+        spec_file=spec_file,
+        overrides=cls_overrides,
+        unit_config=cfg,
+        seed=seed,
+    )
+    desc = {"inner_loop": asdict(cfg.inner_loop)}
     return run_qualification(
         rigs,
-        cfg.profile,
-        options=options,
+        spec,
+        options=opt,
         tolerances=tolerances,
         reference=reference,
-        reference_mass_kg=cfg.feel.reference_mass_kg,
         config=desc,
+        header=header,
         progress=progress,
     )

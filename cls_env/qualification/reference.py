@@ -2,16 +2,19 @@
 
 Two kinds of reference, as Part 60 compares a simulator with validation data:
 
-* :class:`ReferenceFeel` -- the **configured feel model** (PARAMETERS §1), simulated under
-  the same scripted hand force as the CLS::
+* :class:`ReferenceFeel` -- the **required feel** of a :class:`~cls_env.feel_spec.FeelSpec`
+  (:meth:`ReferenceFeel.from_spec`; never the unit under test's own configuration),
+  simulated under the same scripted hand force as the CLS::
 
       m x'' = F_hand - s spring(x - anchor) - c x' - F_d sign(x') - F_stop(x, x')
 
-  with the profile's preload, detent and gradient, the damping ``0.01464 N s/mm / setting``
-  (paper Table 1), the dynamic friction ``F_d`` (0 unless stated), the reference mass
-  ``m`` of the model follower (100 kg; ``lever_mass_kg`` can add the lever's own inertia
-  at the FRP, see :meth:`ReferenceFeel.from_settings`) and the CLS's soft travel limits.
-  Gravity is not part of the reference: the design feel is what the grip should feel.
+  with the spec's preload, detent and gradient, its damping map ``c = c_1 / setting``
+  (paper Table 1: ``c_1`` = 0.01464 N s/mm), the dynamic friction ``F_d`` (0 in the
+  qualification procedures, which command the CLS's friction off), the spec's mass ``m``
+  (100 kg nominal; ``lever_mass_kg`` can add the lever's own inertia at the FRP, see
+  :meth:`ReferenceFeel.from_spec`) and the documented soft travel limits
+  (``FeelParams()`` defaults). Gravity is not part of the reference: the design feel is
+  what the grip should feel.
 * :class:`ReferenceCurve` -- a **recorded** static force-vs-position reference read from a
   CSV file (:func:`load_reference_csv`).
 
@@ -45,6 +48,8 @@ from numba import njit
 
 from hardware.model_follower import spring_force
 from hardware.params import DAMPING_BASE_NS_PER_MM, FeelParams, SpringProfile
+
+from ..feel_spec import FeelSpec
 
 __all__ = ["ReferenceFeel", "ReferenceCurve", "load_reference_csv", "save_reference_csv", "simulate_feel"]
 
@@ -119,7 +124,8 @@ def simulate_feel(hand_N, dt, x0, v0, p, substeps):
 
 @dataclass(frozen=True)
 class ReferenceFeel:
-    """The configured feel model at the FRP (SI), PARAMETERS §1.
+    """A feel model at the FRP (SI), PARAMETERS §1: normally the spec's
+    (:meth:`from_spec`).
 
     Attributes
     ----------
@@ -161,6 +167,37 @@ class ReferenceFeel:
             )
 
     @classmethod
+    def from_spec(
+        cls,
+        spec: FeelSpec,
+        damping_setting: float,
+        *,
+        friction_N: float = 0.0,
+        lever_mass_kg: float = 0.0,
+        anchor_m: float = 0.0,
+    ) -> ReferenceFeel:
+        """The feel ``spec`` requires at a CLS damping setting.
+
+        Spring, travel and detent are the spec's (:meth:`FeelSpec.spring_profile`), the
+        damping its map at ``damping_setting``, the mass ``spec.mass_kg``. ``friction_N``
+        is the friction the procedure commands (0 for the Part 60 tests here: the spec's
+        friction is not what they measure). ``lever_mass_kg`` (default 0) adds the lever's
+        own inertia at the FRP: by default it is *not* added, the lever inertia that the
+        hinge load cell cannot hide is a loading-system error the qualification should see
+        (it lengthens periods by sqrt(1 + m_lever / m), about 1 % for 2 kg on 100 kg).
+        """
+        if not isinstance(spec, FeelSpec):
+            raise ValueError(f"spec must be a FeelSpec, got {type(spec).__name__}")
+        return cls(
+            spec.spring_profile(),
+            damping_setting,
+            friction_N,
+            spec.mass_kg + lever_mass_kg,
+            anchor_m,
+            damping_base_Ns_per_mm=spec.damping_Ns_per_mm_at_setting_1,
+        )
+
+    @classmethod
     def from_settings(
         cls,
         profile: SpringProfile,
@@ -171,13 +208,10 @@ class ReferenceFeel:
         lever_mass_kg: float = 0.0,
         anchor_m: float = 0.0,
     ) -> ReferenceFeel:
-        """The reference a CLS configured with these settings should reproduce.
+        """A feel from explicit numbers (profile, mass; the paper's damping map).
 
-        ``lever_mass_kg`` (default 0) adds the lever's own inertia at the FRP. By default it
-        is *not* added: the configured feel is the model follower's reference mass, and the
-        lever inertia that the hinge load cell cannot hide is a loading-system error the
-        qualification should see (it lengthens periods by sqrt(1 + m_lever / m), about 1 %
-        for 2 kg on 100 kg). Add it when the design intent is "reference mass + real lever".
+        Qualification does not use this: its reference is a :class:`FeelSpec`
+        (:meth:`from_spec`), so that the unit under test is never its own reference.
         """
         return cls(
             profile,
@@ -189,7 +223,7 @@ class ReferenceFeel:
 
     @property
     def damping_Ns_per_m(self) -> float:
-        """Damping at the FRP, N s/m (``0.01464 N s/mm / setting``)."""
+        """Damping at the FRP, N s/m (``damping_base_Ns_per_mm / setting``)."""
         return self.damping_base_Ns_per_mm * 1e3 / self.damping_setting
 
     @property

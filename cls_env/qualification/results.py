@@ -117,10 +117,13 @@ class TestResult:
 
 @dataclass
 class QualificationReport:
-    """The results of a qualification run and how it was configured."""
+    """The results of a qualification run, how it was configured (``config``: options,
+    tolerances, reference) and its provenance (``header``: date, tool version, the unit
+    under test, the spec; :func:`~.provenance.report_header`)."""
 
     results: list[TestResult]
     config: dict[str, Any]
+    header: dict[str, Any] = field(default_factory=dict)
 
     @property
     def passed(self) -> bool:
@@ -137,18 +140,38 @@ class QualificationReport:
         raise KeyError(f"no test {name!r}; have {[r.name for r in self.results]}")
 
     @property
+    def worst(self) -> Check | None:
+        """The check with the smallest margin fraction (non-finite first)."""
+        cs = self.checks
+        if not cs:
+            return None
+        return min(cs, key=lambda c: c.margin_fraction if math.isfinite(c.margin_fraction) else -math.inf)
+
+    @property
+    def failing(self) -> list[Check]:
+        return [c for c in self.checks if not c.passed]
+
+    @property
     def worst_margin_fraction(self) -> float:
         vals = [c.margin_fraction for c in self.checks]
         return min((v if math.isfinite(v) else -math.inf) for v in vals) if vals else math.nan
 
     def as_dict(self) -> dict[str, Any]:
-        """The ``--json`` object: overall ``passed``, a flat ``tests`` list of checks
-        (``name``, ``passed``, ``measured``, ``reference``, ``tolerance``, ``margin``, ...),
-        one summary per test in ``groups``, and the configuration."""
-        return {
-            "passed": self.passed,
-            "worst_margin_fraction": _finite(self.worst_margin_fraction),
-            "tests": [c.as_dict() for c in self.checks],
-            "groups": [r.as_dict() for r in self.results],
-            "config": self.config,
-        }
+        """The ``--json`` object: the ``header`` (provenance), overall ``passed``, the worst
+        check, a flat ``tests`` list of checks (``name``, ``passed``, ``measured``,
+        ``reference``, ``tolerance``, ``margin``, ...), one summary per test in ``groups``,
+        and the configuration. Non-finite numbers are ``None`` (JSON has no NaN)."""
+        from .provenance import json_safe
+
+        w = self.worst
+        return json_safe(
+            {
+                "header": self.header,
+                "passed": self.passed,
+                "worst_check": w.name if w else None,
+                "worst_margin_fraction": _finite(self.worst_margin_fraction),
+                "tests": [c.as_dict() for c in self.checks],
+                "groups": [r.as_dict() for r in self.results],
+                "config": self.config,
+            }
+        )

@@ -4,6 +4,15 @@ A :class:`QualificationRig` drives a :class:`~cls_env.host.ClsHost` (drive model
 + gearing) the way a test engineer would: initialise the CLS, then apply a scripted grip
 force with or without trim-button presses, and record the measured signals at the FRP.
 
+Host-side knowledge. The host around the unit under test knows what a real simulator host
+knows: the feel it must produce (a :class:`~cls_env.feel_spec.FeelSpec`: spring, travel,
+mass for its reference force), the CLS's *documented* calibration (``FeelParams()``
+defaults: 0.1 N per "Constant Friction" unit) and the documented lever geometry
+(``LeverParams()``: the FRP radius of the gearing), and what it measures itself (the
+gravity table from trim ramps). It never reads the unit's own ``EmulatorConfig`` beyond
+what it commands (profile selection, damping and friction settings): a miscalibrated or
+faulty unit must show in the measurements, not be compensated by a host that knows.
+
 Forces are **grip forces** (PARAMETERS §2): on the emulator the applied hand force; on
 other backends (CLS2Sim over UDP, real hardware) the measured hinge force at the FRP
 (including a synthetic hand injected through the force offset) minus the drive model's
@@ -14,7 +23,8 @@ without trim buttons) runs in one compiled call built from the host's own compil
 period (:func:`cls_env.period.host_pre` -> :func:`hardware.emulator.emulator_period` ->
 :func:`cls_env.period.host_post`), the same code and numbers as
 :meth:`cls_env.host.ClsHost.step`, without the per-period Python overhead (the host
-loop runs 10-50x real time, this one a few hundred). Other backends run the host loop.
+loop runs 10-50x real time, this one a few hundred). Other backends, and an emulator
+with a reply latency (``supports_fused`` false), run the host loop.
 """
 
 from __future__ import annotations
@@ -30,9 +40,17 @@ from numba import njit
 from hardware.backend import Backend, BackendError
 from hardware.emulator import EmulatorBackend
 from hardware.emulator import S as ES
-from hardware.params import EmulatorConfig, InnerLoopParams, SpringProfile
+from hardware.params import (
+    EmulatorConfig,
+    FaultParams,
+    FeelParams,
+    InnerLoopParams,
+    LeverParams,
+    SpringProfile,
+)
 
 from ..drive_model import DriveParams
+from ..feel_spec import FeelSpec
 from ..gearing import Gearing
 from ..host import ClsHost, HostSettings, estimate_gravity_table
 from ..period import CMD, SIG, emulator_host_period
@@ -61,28 +79,42 @@ def _procedure_kernel(
 
 
 @lru_cache(maxsize=16)
-def _gravity_cached(cfg: EmulatorConfig, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def _gravity_cached(
+    cfg: EmulatorConfig, seed: int, half_travel_m: float, frp_radius_m: float
+) -> tuple[np.ndarray, np.ndarray]:
     emu = EmulatorBackend(cfg, np.random.default_rng(seed))
-    g = Gearing.from_geometry(cfg.lever.frp_radius_m)
+    g = Gearing.from_geometry(frp_radius_m)
     with warnings.catch_warnings():
         # a rattling lever (backlash) can leave a bin of the ramp empty; the estimator
         # drops such bins, numpy only warns about their empty mean
         warnings.filterwarnings("ignore", "Mean of empty slice", RuntimeWarning)
-        x, G, _ = estimate_gravity_table(emu, g, cfg.profile.half_travel_m, seed=seed)
+        x, G, _ = estimate_gravity_table(emu, g, half_travel_m, seed=seed)
     x.setflags(write=False)
     G.setflags(write=False)
     return x, G
 
 
-def emulator_gravity_table(cfg: EmulatorConfig, seed: int = 12345) -> tuple[np.ndarray, np.ndarray]:
+def emulator_gravity_table(
+    cfg: EmulatorConfig,
+    seed: int = 12345,
+    *,
+    half_travel_m: float | None = None,
+    frp_radius_m: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """The drive model's gravity table of an emulated CLS, estimated from trim ramps
     (paper Figure 8, :func:`cls_env.host.estimate_gravity_table`), cached per config.
 
     The gravity profile belongs to the lever, and is calibrated once at commissioning: the
-    ramps run with the default inner loop (``InnerLoopParams()``), so that a mistuned loop
-    under test does not also corrupt the calibration the drive model uses.
+    ramps run on the unit as commissioned, with the default inner loop
+    (``InnerLoopParams()``) and no injected fault (``FaultParams()``), so that a mistuned
+    loop or a fault under test (a load-cell drift, a reply latency) does not also corrupt
+    the calibration the drive model uses. The ramps cover ``half_travel_m`` (the host's
+    travel; default the unit's profile's) through the host's gearing of ``frp_radius_m``
+    (default the unit's FRP radius).
     """
-    return _gravity_cached(replace(cfg, inner_loop=InnerLoopParams()), seed)
+    h = float(cfg.profile.half_travel_m if half_travel_m is None else half_travel_m)
+    r = float(cfg.lever.frp_radius_m if frp_radius_m is None else frp_radius_m)
+    return _gravity_cached(replace(cfg, inner_loop=InnerLoopParams(), faults=FaultParams()), seed, h, r)
 
 
 @dataclass(frozen=True)
@@ -137,7 +169,9 @@ class QualificationRig:
         self.settings: HostSettings = host.settings
         self.seed = int(seed)
         self.is_emulator = isinstance(self.backend, EmulatorBackend)
-        self.fast = bool(fast) and self.is_emulator
+        # the fused kernel cannot apply a reply latency (faults.latency_ms): such an
+        # emulator says so (``supports_fused``) and runs through the host loop
+        self.fast = bool(fast) and self.is_emulator and bool(getattr(self.backend, "supports_fused", True))
         self.dt = float(self.backend.control_period_s)
 
     # -- construction ------------------------------------------------------------------
@@ -146,23 +180,34 @@ class QualificationRig:
         cls,
         config: EmulatorConfig | None = None,
         *,
+        spec: FeelSpec | None = None,
         damping_setting: float = 0.1,
         friction_N: float = 0.0,
         seed: int = 0,
         fast: bool = True,
     ) -> QualificationRig:
-        """A rig on a fresh in-process emulator (friction off by default: Part 60 feel
-        tests are run with the CLS's friction as configured; here the default is 0 N)."""
+        """A rig on a fresh in-process emulator of ``config`` (the unit under test).
+
+        The host's settings are host-side knowledge (module docstring): the spring, travel
+        and mass of ``spec`` (default: the nominal spec of the unit's profile *name*, as
+        selected, ``FeelSpec.nominal``), the documented friction calibration
+        (``FeelParams().friction_N_per_unit``) and FRP radius (``LeverParams()``); the
+        commanded ``damping_setting`` and ``friction_N`` (friction off by default: Part 60
+        feel tests here run with the CLS's friction commanded to 0 N).
+        """
         cfg = config if config is not None else EmulatorConfig()
+        if spec is None:
+            spec = _nominal_spec_for(cfg.profile)
         emu = EmulatorBackend(cfg, np.random.default_rng(seed))
-        gearing = Gearing.from_geometry(cfg.lever.frp_radius_m)
-        gx, gG = emulator_gravity_table(cfg)
+        radius = LeverParams().frp_radius_m
+        gearing = Gearing.from_geometry(radius)
+        gx, gG = emulator_gravity_table(cfg, half_travel_m=spec.half_travel_m, frp_radius_m=radius)
         settings = _settings(
-            cfg.profile,
+            spec.spring_profile(),
             damping_setting,
             friction_N,
-            cfg.feel.friction_N_per_unit,
-            cfg.feel.reference_mass_kg,
+            FeelParams().friction_N_per_unit,
+            spec.mass_kg,
             emu,
         )
         return cls(ClsHost(emu, gearing, settings, gx, gG), seed=seed, fast=fast)
@@ -172,23 +217,35 @@ class QualificationRig:
         cls,
         backend: Backend,
         gearing: Gearing,
-        profile: SpringProfile,
+        profile: SpringProfile | None = None,
         *,
+        spec: FeelSpec | None = None,
         damping_setting: float = 0.1,
         friction_N: float = 0.0,
-        friction_N_per_unit: float = 0.1,
-        reference_mass_kg: float = 100.0,
+        friction_N_per_unit: float = FeelParams.friction_N_per_unit,
+        reference_mass_kg: float | None = None,
         gravity: tuple[np.ndarray, np.ndarray] | None = None,
         seed: int = 0,
     ) -> QualificationRig:
-        """A rig on any backend; the gravity table is estimated from trim ramps unless given."""
+        """A rig on any backend; the gravity table is estimated from trim ramps unless given.
+
+        The host's feel is ``spec``'s (spring, travel, mass), or ``profile`` and
+        ``reference_mass_kg`` (default 100 kg) if no spec is given; ``friction_N_per_unit``
+        is the documented calibration of the CLS's friction setting.
+        """
+        if spec is not None:
+            host_profile = spec.spring_profile()
+            mass = spec.mass_kg if reference_mass_kg is None else reference_mass_kg
+        elif profile is not None:
+            host_profile = profile
+            mass = 100.0 if reference_mass_kg is None else reference_mass_kg
+        else:
+            raise ValueError("give the host's feel: spec= (a FeelSpec) or a profile")
         if gravity is None:
-            gx, gG, _ = estimate_gravity_table(backend, gearing, profile.half_travel_m, seed=seed)
+            gx, gG, _ = estimate_gravity_table(backend, gearing, host_profile.half_travel_m, seed=seed)
         else:
             gx, gG = gravity
-        settings = _settings(
-            profile, damping_setting, friction_N, friction_N_per_unit, reference_mass_kg, backend
-        )
+        settings = _settings(host_profile, damping_setting, friction_N, friction_N_per_unit, mass, backend)
         return cls(ClsHost(backend, gearing, settings, gx, gG), seed=seed)
 
     # -- helpers -------------------------------------------------------------------------
@@ -323,6 +380,17 @@ class QualificationRig:
         )  # fmt: skip
         host.sync_after_kernel()
         return rec, true_th
+
+
+def _nominal_spec_for(profile: SpringProfile) -> FeelSpec:
+    """The nominal spec of the profile the host selected: by its name when it is one of the
+    documented profiles (so that an override of the unit's spring does not move the host's
+    belief), else the profile's own numbers."""
+    from hardware.params import PROFILES
+
+    if profile.name in PROFILES:
+        return FeelSpec.nominal(profile.name)
+    return FeelSpec.nominal(profile)
 
 
 def _settings(
