@@ -1,5 +1,11 @@
 """Qualification reports: JSON, Markdown and HTML, with PNG plots (matplotlib, imported
-lazily; install it with ``pip install 'cls-env[plots]'``)."""
+lazily; install it with ``pip install 'cls-env[plots]'``).
+
+Every report opens with its header (:mod:`.provenance`): the date (UTC), the tool version,
+the unit under test (backend, profile, damping settings, overrides, a hash of its
+configuration) and the spec it was judged against. The JSON carries the same fields
+(``header``) and no NaN (``null`` where a figure could not be measured).
+"""
 
 from __future__ import annotations
 
@@ -11,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .provenance import json_safe
 from .results import Check, QualificationReport, TestResult
 
 __all__ = ["write_report", "markdown", "render_html", "plot_results", "PLOTS_HINT"]
@@ -41,21 +48,75 @@ def _rows(checks: list[Check]) -> list[list[str]]:
 _HEAD = ["check", "verdict", "measured", "reference", "tolerance", "margin", "margin/tol", "unit"]
 
 
+def header_rows(report: QualificationReport) -> list[tuple[str, str]]:
+    """The header as (label, value) rows, in reading order."""
+    h = report.header or {}
+    u, sp = h.get("unit", {}), h.get("spec", {})
+    w = report.worst
+    return [
+        ("verdict", "PASS" if report.passed else "FAIL"),
+        (
+            "worst check",
+            f"{w.name}: margin {_fmt(100 * w.margin_fraction, 3)} % of its tolerance" if w else "n/a",
+        ),
+        ("date (UTC)", str(h.get("date_utc", "unknown"))),
+        ("tool", f"{h.get('tool', 'cls-env')} {h.get('tool_version', 'unknown')}"),
+        ("unit: backend", str(u.get("backend", "unknown"))),
+        ("unit: profile selected", str(u.get("profile", "unknown"))),
+        ("unit: damping settings", ", ".join(f"{v:g}" for v in u.get("damping_settings", [])) or "unknown"),
+        ("unit: overrides", str(u.get("overrides", "none"))),
+        ("unit: configuration hash", str(u.get("config_hash", "unknown"))),
+        ("unit: seed", str(u.get("seed", "n/a"))),
+        ("spec: from", str(sp.get("file", "unknown"))),
+        ("spec", str(sp.get("description", "unknown"))),
+        ("reference of the static sweep", str(report.config.get("reference", "feel spec"))),
+    ]
+
+
+def _flatten(d: Any, prefix: str = "") -> list[tuple[str, str]]:
+    """Nested mappings as ``(dotted.key, value)`` rows; lists joined with commas."""
+    rows: list[tuple[str, str]] = []
+    if isinstance(d, dict):
+        for k, v in d.items():
+            rows += _flatten(v, f"{prefix}.{k}" if prefix else str(k))
+    elif isinstance(d, (list, tuple)):
+        rows.append((prefix, ", ".join(_value(v) for v in d)))
+    else:
+        rows.append((prefix, _value(d)))
+    return rows
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, float):
+        return _fmt(v, 6)
+    return "n/a" if v is None else str(v)
+
+
 def markdown(report: QualificationReport, plots: dict[str, str] | None = None) -> str:
     """The report as Markdown (one table per test, notes, plot links)."""
-    cfg = report.config
     out = [
         "# CLS control-feel qualification (14 CFR Part 60, Appendix C, collective)",
         "",
         f"**Overall: {'PASS' if report.passed else 'FAIL'}** — worst margin "
         f"{_fmt(100 * report.worst_margin_fraction, 3)} % of its tolerance.",
         "",
-        f"Backend: {cfg.get('backend', '?')}; profile: {cfg.get('profile', '?')}; reference: "
-        f"{cfg.get('reference', '?')}.",
+        "| | |",
+        "|---|---|",
+    ]
+    out += [f"| {k} | {v} |" for k, v in header_rows(report)]
+    out += [
         "",
         "Margin = tolerance − |measured − reference| (≥ 0 passes), also given as a fraction of the tolerance.",
         "",
     ]
+    bad = report.failing
+    if bad:
+        out += [f"Failing checks ({len(bad)}):", ""]
+        out += [
+            f"- {c.name}: measured {_fmt(c.measured)} vs {_fmt(c.reference)} ±{_fmt(c.tolerance, 3)} {c.unit}"
+            for c in bad
+        ]
+        out.append("")
     for r in report.results:
         out += [f"## {r.name}: {'PASS' if r.passed else 'FAIL'}", ""]
         for n in r.notes:
@@ -72,6 +133,9 @@ def markdown(report: QualificationReport, plots: dict[str, str] | None = None) -
         details = sorted({c.detail for c in r.checks if c.detail})
         if details and len(details) <= 12:
             out += ["Details:", ""] + [f"- {d}" for d in details] + [""]
+    out += ["## Configuration", "", "| setting | value |", "|---|---|"]
+    out += [f"| {k} | {v} |" for k, v in _flatten(report.config)]
+    out.append("")
     return "\n".join(out)
 
 
@@ -82,12 +146,24 @@ def render_html(report: QualificationReport, plots: dict[str, str] | None = None
         "<!doctype html><html><head><meta charset='utf-8'><title>CLS qualification</title>",
         "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto}"
         "table{border-collapse:collapse;font-size:13px}td,th{border:1px solid #ccc;padding:2px 6px}"
+        "table.header th{text-align:left;background:#f4f4f4}h2{margin-top:1.5em}"
         ".PASS{color:#070}.FAIL{color:#b00;font-weight:bold}img{max-width:100%}</style></head><body>",
         "<h1>CLS control-feel qualification (14 CFR Part 60, Appendix C, collective)</h1>",
         f"<p class='{'PASS' if report.passed else 'FAIL'}'>Overall: {'PASS' if report.passed else 'FAIL'}"
         f" — worst margin {_fmt(100 * report.worst_margin_fraction, 3)} % of its tolerance</p>",
-        f"<pre>{e(json.dumps(report.config, indent=1, default=str))}</pre>",
+        "<table class='header'>"
+        + "".join(f"<tr><th>{e(k)}</th><td>{e(v)}</td></tr>" for k, v in header_rows(report))
+        + "</table>",
     ]
+    bad = report.failing
+    if bad:
+        parts.append(f"<h2 class='FAIL'>Failing checks ({len(bad)})</h2><ul>")
+        parts += [
+            f"<li>{e(c.name)}: measured {e(_fmt(c.measured))} vs {e(_fmt(c.reference))} "
+            f"±{e(_fmt(c.tolerance, 3))} {e(c.unit)}</li>"
+            for c in bad
+        ]
+        parts.append("</ul>")
     for r in report.results:
         v = "PASS" if r.passed else "FAIL"
         parts.append(f"<h2>{e(r.name)}: <span class='{v}'>{v}</span></h2>")
@@ -102,6 +178,14 @@ def render_html(report: QualificationReport, plots: dict[str, str] | None = None
                 for i, x in enumerate(row)
             )
             parts.append(f"<tr>{cells}<td>{e(c.detail)}</td></tr>")
+        parts.append("</table>")
+    parts.append("<h2>Configuration</h2><table><tr><th>setting</th><th>value</th></tr>")
+    parts += [f"<tr><td>{e(k)}</td><td>{e(v)}</td></tr>" for k, v in _flatten(report.config)]
+    parts.append("</table>")
+    spec_fields = (report.header or {}).get("spec", {}).get("fields")
+    if spec_fields:
+        parts.append("<h2>Spec</h2><table><tr><th>field</th><th>value</th></tr>")
+        parts += [f"<tr><td>{e(k)}</td><td>{e(v)}</td></tr>" for k, v in _flatten(spec_fields)]
         parts.append("</table>")
     parts.append("</body></html>")
     return "\n".join(parts)
@@ -197,17 +281,56 @@ def _figure(plt, r: TestResult):
         ax.plot(f[f < 0], 1e3 * (am + bm * f[f < 0]), "k--", lw=1)
         ax.set(xlabel="grip force (N)", ylabel="position (mm)", title=f"Freeplay: {1e3 * (ap - am):.3f} mm")
     elif r.name == "transport_delay" and d:
-        fig, ax = plt.subplots(figsize=(8, 4))
-        ax.plot(1e3 * d["t_s"], d["lever_mm"], lw=1, label="lever")
-        ax.plot(1e3 * d["t_s"], d["collective_mm"], lw=1, label="aircraft model input")
-        ax.set(xlabel="time (ms)", ylabel="position (mm)", title="Transport delay")
-        ax.set_xlim(0, 60)
+        fig, ax = _transport_delay_figure(plt, d)
     else:
         return None
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+def _transport_delay_figure(plt, d: dict[str, Any]):
+    """Lever and aircraft-model input around the grip-force step (t = 0), zoomed to the
+    step: each threshold crossing of the lever, and the limit (lever crossing + the
+    Part 60 delay limit) by which the model input must cross too."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    t_ms = 1e3 * np.asarray(d["t_s"], float)
+    ax.plot(t_ms, d["lever_mm"] - d["lever_mm"][0], lw=1.2, label="lever (from its start)")
+    ax.plot(t_ms, d["collective_mm"] - d["collective_mm"][0], lw=1.2, label="aircraft model input")
+    ax.axvline(0.0, color="0.5", lw=0.8, ls=":", label="grip-force step")
+    lim_ms = 1e3 * float(d.get("limit_s", 0.1))
+    lx = np.asarray(d.get("lever_cross_s", []), float)
+    ox = np.asarray(d.get("output_cross_s", []), float)
+    th = np.asarray(d.get("thresholds_mm", []), float)
+    ends = [200.0]
+    for k, (a, tl, to) in enumerate(zip(th, lx, ox, strict=False)):
+        if not np.isfinite(tl):
+            continue
+        ax.plot([1e3 * tl], [a], "o", color="C0", ms=4)
+        ax.plot([1e3 * tl, 1e3 * tl + lim_ms], [a, a], color="C3", lw=2, alpha=0.6,
+                label=f"allowed delay ({lim_ms:.0f} ms)" if k == 0 else None)  # fmt: skip
+        ax.plot([1e3 * tl + lim_ms], [a], "|", color="C3", ms=12, mew=2)
+        ends.append(1e3 * tl + lim_ms)
+        if np.isfinite(to):
+            ax.plot([1e3 * to], [a], "s", color="C1", ms=4)
+            ends.append(1e3 * to)
+    # a window of a few hundred ms around the step: from 50 ms before it to past the
+    # last limit mark
+    hi = max(ends) + 50.0
+    ax.set_xlim(-50.0, hi)
+    sel = (t_ms >= -50.0) & (t_ms <= hi)
+    ys = np.r_[(d["lever_mm"] - d["lever_mm"][0])[sel], (d["collective_mm"] - d["collective_mm"][0])[sel]]
+    if ys.size and np.all(np.isfinite(ys)):
+        pad = 0.1 * max(float(np.ptp(ys)), 0.5)
+        ax.set_ylim(float(np.min(ys)) - pad, float(np.max(ys)) + pad)
+    ax.set(
+        xlabel="time from the grip-force step (ms)",
+        ylabel="displacement (mm)",
+        title=f"Transport delay: limit {lim_ms:.0f} ms "
+        f"({'Levels C/D' if lim_ms <= 100.0 + 1e-9 else 'Level B'})",
+    )
+    return fig, ax
 
 
 def write_report(report: QualificationReport, out_dir: str | Path, *, plots: bool = True) -> dict[str, Path]:
@@ -220,7 +343,7 @@ def write_report(report: QualificationReport, out_dir: str | Path, *, plots: boo
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"json": out / "report.json", "markdown": out / "report.md", "html": out / "report.html"}
-    paths["json"].write_text(json.dumps(report.as_dict(), indent=1, default=str))
+    paths["json"].write_text(json.dumps(json_safe(report.as_dict()), indent=1, default=str, allow_nan=False))
     paths["markdown"].write_text(markdown(report))
     paths["html"].write_text(render_html(report))
     if plots:
