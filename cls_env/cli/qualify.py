@@ -2,9 +2,25 @@
 
 Runs ``static_sweep``, ``control_dynamics``, ``trim_rate``, ``freeplay`` and
 ``transport_delay`` (see :mod:`cls_env.qualification.procedures`) on the emulated CLS or on
-a CLS2Sim over UDP, writes ``report.json``, ``report.md``, ``report.html`` and PNG plots to
-``--out``, and prints a summary (or, with ``--json``, one JSON object with an overall
-``passed`` and a ``tests`` list of checks). Exit status 0 if every test passes, 1 otherwise.
+a CLS2Sim over UDP, against a **feel spec** (``--spec FILE``, JSON or TOML, see
+:mod:`cls_env.feel_spec`; default the nominal spec of ``--profile``), writes
+``report.json``, ``report.md``, ``report.html`` and PNG plots to ``--out``, and prints a
+summary with the failing checks (or, with ``--json``, one JSON object with the header, an
+overall ``passed`` and a ``tests`` list of checks). Exit status 0 if every test passes, 1
+if one fails, 2 for a bad command line (one line on stderr, before anything runs).
+
+The unit under test (``--backend emulator``) is the emulator with the profile ``--profile``
+selected, then the overrides applied, in this order:
+
+* ``--inner-loop FILE``: a JSON object of ``InnerLoopParams`` fields (as ``cls-env tune``
+  writes it); the same as ``--cls-set inner_loop.FIELD=VALUE`` for each field of the file;
+* ``--cls-set PATH=VALUE`` (repeatable): any field of the emulated CLS by dotted path
+  (:mod:`hardware.overrides`: ``feel.reference_mass_kg=70``, ``lever.backlash_mm=3``,
+  ``faults.latency_ms=120``, ...). A later one wins.
+
+Overrides change the unit, never the spec. ``--backlash-mm X`` is gone: write
+``--cls-set lever.backlash_mm=X``. Over UDP the unit is what the server emulates (give its
+overrides to ``cls-env serve --cls-set``); its configuration hash is "unknown".
 """
 
 from __future__ import annotations
@@ -14,7 +30,6 @@ import json
 import math
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from hardware.params import PROFILES, EmulatorConfig, InnerLoopParams, LeverParams
@@ -35,6 +50,94 @@ def load_inner_loop(path: str | Path) -> InnerLoopParams:
         raise ValueError(f"{p}: not InnerLoopParams fields ({e})") from e
 
 
+def inner_loop_overrides(path: str | Path) -> dict[str, float]:
+    """``--inner-loop FILE`` as overrides: ``{"inner_loop.FIELD": value}`` for each field in
+    the file (validated as :class:`InnerLoopParams` first)."""
+    p = Path(path)
+    load_inner_loop(p)
+    return {f"inner_loop.{k}": v for k, v in json.loads(p.read_text()).items()}
+
+
+class _Gone(argparse.Action):
+    """An option that was removed: its use is a one-line error naming the replacement."""
+
+    def __init__(self, option_strings, dest, replacement: str = "", **kw):
+        self.replacement = replacement
+        kw.setdefault("help", argparse.SUPPRESS)
+        super().__init__(option_strings, dest, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        v = values if not isinstance(values, list) else " ".join(values)
+        parser.error(f"{option_string} is gone: write {self.replacement.format(v=v)}")
+
+
+def one_line_errors(p: argparse.ArgumentParser) -> None:
+    """Make ``p.error`` print only its ``PROG: error: ...`` line (the synopsis of two dozen
+    options is noise in front of it; ``--help`` still shows it)."""
+    p.print_usage = lambda file=None: None  # type: ignore[method-assign]
+
+
+def unit_overrides(args: argparse.Namespace, base: EmulatorConfig, *, inner_loop_file: str | None) -> dict:
+    """The overrides of the unit from ``--inner-loop``/``--start`` and ``--cls-set``,
+    checked against ``base`` at once; a bad one is a parser error (exit 2)."""
+    from hardware.overrides import parse_assignments
+
+    out: dict = {}
+    try:
+        if inner_loop_file:
+            out.update(inner_loop_overrides(inner_loop_file))
+        sets = parse_assignments(args.cls_set or [], base)
+        out.update(sets)
+        if out:
+            from hardware.overrides import apply_overrides
+
+            apply_overrides(base, out)
+    except ValueError as exc:
+        args._parser.error(str(exc).splitlines()[0])
+    return out
+
+
+def load_spec(args: argparse.Namespace, profile_name: str):
+    """``--spec FILE`` or the nominal spec of the profile; a bad file is a parser error."""
+    from cls_env.feel_spec import FeelSpec
+
+    if not args.spec:
+        return FeelSpec.nominal(profile_name), None
+    try:
+        return FeelSpec.load(args.spec), str(args.spec)
+    except ValueError as exc:
+        args._parser.error(str(exc).splitlines()[0])
+
+
+def print_header(report, out=None) -> None:
+    out = out if out is not None else sys.stdout
+    h = report.header
+    u, s = h.get("unit", {}), h.get("spec", {})
+    print(f"cls-env qualify {h.get('tool_version', '?')}, {h.get('date_utc', '?')}", file=out)
+    print(
+        f"  unit: {u.get('backend')}, profile {u.get('profile')}, damping {u.get('damping_settings')}, "
+        f"overrides: {u.get('overrides')}, config {u.get('config_hash')}, seed {u.get('seed')}",
+        file=out,
+    )
+    print(f"  spec ({s.get('file')}): {s.get('description')}", file=out)
+
+
+def pct(v: float | None) -> str:
+    """A margin fraction as a percentage: whole percent, one decimal near zero (so that a
+    failing check never reads "-0%"), "not measurable" for a missing figure."""
+    if v is None or not math.isfinite(v):
+        return "not measurable"
+    return f"{v:+.1%}" if abs(v) < 0.095 else f"{v:+.0%}"
+
+
+def _check_line(c) -> str:
+    frac = pct(c.margin_fraction)
+    return (
+        f"{c.name}: measured {c.measured:.4g} vs {c.reference:.4g} ±{c.tolerance:.3g} {c.unit} "
+        f"(margin {c.margin:+.3g} {c.unit}, {frac} of tolerance)"
+    )
+
+
 def run_qualify(args: argparse.Namespace) -> int:
     from cls_env.qualification import (
         PLOTS_HINT,
@@ -46,25 +149,43 @@ def run_qualify(args: argparse.Namespace) -> int:
         run_qualification,
         write_report,
     )
+    from cls_env.qualification.provenance import report_header
 
     t0 = time.perf_counter()
     profile = PROFILES[args.profile]
-    opts = QualificationOptions(
-        damping_settings=tuple(args.damping_setting),
-        tests=tuple(args.tests) if args.tests else QualificationOptions().tests,
-        lever_mass_kg=args.lever_mass_kg,
+    # everything that can be wrong on the command line is checked before anything runs
+    if args.backend != "emulator" and (args.cls_set or args.inner_loop):
+        args._parser.error(
+            "--cls-set and --inner-loop change the emulated CLS; over UDP give them to the server "
+            "(cls-env serve --cls-set ...)"
+        )
+    base = EmulatorConfig().with_profile(profile)
+    overrides = (
+        unit_overrides(args, base, inner_loop_file=args.inner_loop) if args.backend == "emulator" else {}
     )
+    spec, spec_file = load_spec(args, profile.name)
+    try:
+        opts = QualificationOptions(
+            damping_settings=tuple(args.damping_setting),
+            tests=tuple(args.tests) if args.tests else QualificationOptions().tests,
+            lever_mass_kg=args.lever_mass_kg,
+        )
+        reference = load_reference_csv(args.reference) if args.reference else None
+    except (ValueError, OSError) as exc:
+        args._parser.error(str(exc).splitlines()[0])
     tol = Part60Tolerances.for_level(args.level)
-    reference = load_reference_csv(args.reference) if args.reference else None
     log = (lambda name: print(f"  running {name} ...", file=sys.stderr)) if not args.json else None
     if args.backend == "emulator":
-        cfg = EmulatorConfig().with_profile(profile)
-        if args.inner_loop:
-            cfg = replace(cfg, inner_loop=load_inner_loop(args.inner_loop))
-        if args.backlash_mm:
-            cfg = replace(cfg, lever=replace(cfg.lever, backlash_mm=float(args.backlash_mm)))
         report = qualify_emulator(
-            cfg, options=opts, tolerances=tol, reference=reference, seed=args.seed, progress=log
+            base,
+            spec=spec,
+            spec_file=spec_file,
+            cls_overrides=overrides,
+            options=opts,
+            tolerances=tol,
+            reference=reference,
+            seed=args.seed,
+            progress=log,
         )
     else:
         from cls_env.gearing import Gearing
@@ -75,7 +196,7 @@ def run_qualify(args: argparse.Namespace) -> int:
         backend = Cls2SimBackend(
             args.host,
             args.port,
-            travel_rad=math.asin(profile.half_travel_m / r),
+            travel_rad=math.asin(spec.half_travel_m / r),
             damping_ids=DEFAULT_DAMPING_IDS if args.send_damping else None,
             message_id=args.message_id,
             pace=not args.lockstep,
@@ -85,25 +206,33 @@ def run_qualify(args: argparse.Namespace) -> int:
         )
         gearing = Gearing.from_geometry(r)
         gravity = None
-        rigs_made: dict[float, QualificationRig] = {}
 
         def rigs(s: float) -> QualificationRig:
             nonlocal gravity
             rig = QualificationRig.on_backend(
-                backend, gearing, profile, damping_setting=s, gravity=gravity, seed=args.seed
+                backend, gearing, spec=spec, damping_setting=s, gravity=gravity, seed=args.seed
             )
             gravity = rig.gravity_table
-            rigs_made[s] = rig
             return rig
 
+        header = report_header(
+            backend=f"udp {args.host}:{args.port}",
+            profile=profile.name,
+            damping_settings=opts.damping_settings,
+            spec=spec,
+            spec_file=spec_file,
+            overrides=None,
+            unit_config=None,
+            seed=args.seed,
+        )
         try:
             report = run_qualification(
                 rigs,
-                profile,
+                spec,
                 options=opts,
                 tolerances=tol,
                 reference=reference,
-                config={"backend": f"udp {args.host}:{args.port}", "seed": args.seed},
+                header=header,
                 progress=log,
             )
         finally:
@@ -119,28 +248,58 @@ def run_qualify(args: argparse.Namespace) -> int:
     if args.json:
         d = report.as_dict()
         d["files"] = {k: str(v) for k, v in paths.items()}
-        print(json.dumps(d))
+        print(json.dumps(d, allow_nan=False))
     else:
-        print(
-            f"cls-env qualify: {report.config.get('backend')} CLS, {profile.name}, damping {list(opts.damping_settings)}"
-        )
+        print_header(report)
         for r in report.results:
             w = r.worst
             print(
-                f"  {r.name:17s} {'PASS' if r.passed else 'FAIL'}  {len(r.checks):3d} checks; worst {w.name} "
-                f"measured {w.measured:.4g} vs {w.reference:.4g} ±{w.tolerance:.3g} {w.unit}, margin "
-                f"{w.margin:+.3g} {w.unit} ({w.margin_fraction:+.0%} of tolerance)"
+                f"  {r.name:17s} {'PASS' if r.passed else 'FAIL'}  {len(r.checks):3d} checks; worst {_check_line(w)}"
             )
+        bad = report.failing
+        if bad:
+            print(f"failing checks ({len(bad)}):")
+            for c in bad[:12]:
+                print(f"  {_check_line(c)}")
+            if len(bad) > 12:
+                print(f"  ... and {len(bad) - 12} more (see the report)")
         print(f"overall: {'PASS' if report.passed else 'FAIL'}  ({report.config['wall_s']:.1f} s wall)")
         if paths:
             print(f"report: {paths['html']}")
     return 0 if report.passed else 1
 
 
+def add_unit_arguments(p: argparse.ArgumentParser, *, inner_loop_option: str, inner_loop_help: str) -> None:
+    """``--spec``, ``--cls-set`` and the inner-loop file option, shared with ``cls-env tune``."""
+    p.add_argument(
+        "--spec",
+        metavar="FILE",
+        help="the required feel (FeelSpec JSON or TOML; `cls-env spec` writes one); default: the "
+        "nominal spec of --profile. Never changed by --cls-set",
+    )
+    p.add_argument(
+        "--cls-set",
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="override a field of the emulated CLS (the unit under test) after the profile is "
+        "selected, e.g. feel.reference_mass_kg=70, lever.backlash_mm=3, faults.latency_ms=120, "
+        "inner_loop.gain_scale=0.1; repeatable, a later one wins; checked before anything runs",
+    )
+    p.add_argument(inner_loop_option, metavar="FILE", help=inner_loop_help)
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "qualify", help="control-feel qualification tests (14 CFR Part 60 App. C), with a report"
+        "qualify",
+        help="control-feel qualification tests (14 CFR Part 60 App. C) against a feel spec, with a report",
+        description="Qualify a CLS against a feel spec (14 CFR Part 60 App. C control-feel tests). "
+        "The unit is the emulator with --profile selected, then --inner-loop FILE (the same as "
+        "--cls-set inner_loop.FIELD=VALUE for each field in it), then each --cls-set applied. "
+        "--backlash-mm X is gone: write --cls-set lever.backlash_mm=X. Exit status 0 pass, "
+        "1 fail, 2 bad command line.",
     )
+    one_line_errors(p)
     p.add_argument("--backend", choices=["emulator", "udp"], default="emulator")
     p.add_argument("--host", default="127.0.0.1", help="CLS2Sim address (--backend udp)")
     p.add_argument("--port", type=int, default=15090, help="CLS2Sim UDP port (--backend udp)")
@@ -158,7 +317,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the server is `cls-env serve --lockstep`: no real-time pacing, 0.5 s reply window (udp)",
     )
     p.add_argument("--timeout-ms", type=float, default=None, help="reply window per period, ms (udp)")
-    p.add_argument("--profile", choices=sorted(PROFILES), default="fly-by-wire")
+    p.add_argument(
+        "--profile",
+        choices=sorted(PROFILES),
+        default="fly-by-wire",
+        help="the spring profile the host selects on the CLS (and the nominal spec's, without --spec)",
+    )
     p.add_argument(
         "--damping-setting",
         type=float,
@@ -171,8 +335,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="qualification-report", help="report directory ('' for none)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
     p.add_argument("--reference", help="recorded static reference CSV (position_mm, force_N[, branch])")
-    p.add_argument("--inner-loop", help="InnerLoopParams JSON for the emulator (from cls-env tune)")
-    p.add_argument("--backlash-mm", type=float, default=0.0, help="emulated gear backlash at the FRP, mm")
+    add_unit_arguments(
+        p,
+        inner_loop_option="--inner-loop",
+        inner_loop_help="InnerLoopParams JSON (from cls-env tune) for the emulated CLS: the same as "
+        "--cls-set inner_loop.FIELD=VALUE for each field of the file (applied before --cls-set)",
+    )
+    p.add_argument("--backlash-mm", action=_Gone, replacement="--cls-set lever.backlash_mm={v}", metavar="X")
     p.add_argument(
         "--level", default="D", choices=["B", "C", "D"], help="qualification level (transport delay)"
     )
@@ -180,7 +349,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--lever-mass-kg",
         type=float,
         default=0.0,
-        help="add this lever mass at the FRP to the reference mass of the feel model",
+        help="add this lever mass at the FRP to the spec's mass in the reference feel",
     )
     p.add_argument(
         "--tests",
@@ -189,4 +358,4 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run only these tests",
     )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    p.set_defaults(func=run_qualify)
+    p.set_defaults(func=run_qualify, _parser=p)

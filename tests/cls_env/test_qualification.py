@@ -225,3 +225,134 @@ def test_qualify_over_udp_against_the_lockstep_server(capsys):
     assert code == 0 and out["passed"] is True
     rates = [t for t in out["tests"] if t["name"].startswith("trim_rate")]
     assert len(rates) == 2 and all(abs(abs(t["measured"]) - 5.0) < 0.5 for t in rates)
+
+
+# --------------------------------------------------------------- header, JSON, HTML, CLI
+def test_report_header_names_date_version_unit_and_spec(default_report):
+    import datetime as dt
+    import importlib.metadata
+
+    h = default_report.header
+    when = dt.datetime.fromisoformat(h["date_utc"])
+    assert when.utcoffset() == dt.timedelta(0)
+    assert h["tool_version"] == importlib.metadata.version("cls-env")
+    u = h["unit"]
+    assert u["backend"] == "emulator" and u["profile"] == "fly-by-wire"
+    assert u["damping_settings"] == list(DAMPING_RANGE) and u["overrides"] == "none"
+    assert len(u["config_hash"]) == 12 and int(u["config_hash"], 16) >= 0
+    assert h["spec"]["file"] == "nominal" and h["spec"]["description"].startswith("fly-by-wire: preload 8 N")
+    # the hash is the unit's: an override changes it, the spec does not
+    rep = qualify_emulator(
+        cls_overrides={"lever.backlash_mm": 1.0}, options=QualificationOptions(tests=("trim_rate",))
+    )
+    assert rep.header["unit"]["config_hash"] != u["config_hash"]
+    assert rep.header["unit"]["overrides"] == "lever.backlash_mm=1.0"
+    assert rep.header["spec"] == h["spec"]
+
+
+def test_json_report_has_the_header_and_no_nan(tmp_path):
+    """A check that could not be measured (NaN) is null in the JSON, never NaN."""
+    from cls_env.feel_spec import FeelSpec
+    from cls_env.qualification import Check, QualificationReport, TestResult
+    from cls_env.qualification.provenance import report_header
+
+    spec = FeelSpec.nominal("fly-by-wire")
+    hdr = report_header(
+        backend="udp 127.0.0.1:15090", profile="fly-by-wire", damping_settings=(0.1,), spec=spec
+    )
+    bad = Check("transport_delay", math.nan, 0.0, 100.0, "ms", "output never moved")
+    rep = QualificationReport([TestResult("transport_delay", [bad])], {"x": math.inf}, hdr)
+    paths = write_report(rep, tmp_path, plots=False)
+    text = paths["json"].read_text()
+
+    def no_constants(c):
+        raise AssertionError(f"JSON contains {c}")
+
+    data = json.loads(text, parse_constant=no_constants)
+    assert data["header"]["unit"]["config_hash"] == "unknown"  # hardware: the host cannot see it
+    assert data["tests"][0]["measured"] is None and data["worst_margin_fraction"] is None
+    assert data["config"]["x"] is None and data["passed"] is False
+
+
+def test_html_shows_header_and_configuration_as_tables(tmp_path, default_report):
+    html = write_report(default_report, tmp_path, plots=False)["html"].read_text()
+    assert "<pre>" not in html
+    assert "<table class='header'>" in html and "unit: configuration hash" in html
+    assert default_report.header["unit"]["config_hash"] in html
+    assert "<h2>Configuration</h2>" in html and "tolerances.transport_delay_s" in html
+    assert "<h2>Spec</h2>" in html and "mass_kg" in html
+    md = (tmp_path / "report.md").read_text()
+    assert "| unit: overrides | none |" in md and "| spec: from | nominal |" in md
+
+
+def test_transport_delay_plot_is_zoomed_to_the_step_and_marks_the_limit(default_report):
+    pytest.importorskip("matplotlib")
+    from cls_env.qualification.report import _figure, _import_pyplot
+
+    plt = _import_pyplot()
+    r = default_report.result("transport_delay")
+    d = r.plot_data
+    assert d["limit_s"] == pytest.approx(0.100)
+    assert np.all(np.isfinite(d["lever_cross_s"])) and np.all(d["lever_cross_s"] > 0)
+    fig = _figure(plt, r)
+    ax = fig.axes[0]
+    lo, hi = ax.get_xlim()
+    assert -60 <= lo <= 0 and 150 <= hi <= 700  # a few hundred ms around the step, not 60 ms
+    assert "limit 100 ms" in ax.get_title()
+    assert any("allowed delay" in t.get_text() for t in ax.get_legend().get_texts())
+    plt.close(fig)
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--cls-set", "nope.x=1"], "unknown override 'nope.x'"),
+        (["--cls-set", "feel.reference_mass_kg"], "PATH=VALUE"),
+        (["--cls-set", "feel.reference_mass_kg=-5"], "feel.reference_mass_kg"),
+        (["--backlash-mm", "3"], "--cls-set lever.backlash_mm=3"),
+        (["--spec", "/nonexistent/spec.json"], "cannot read feel spec"),
+        (["--backend", "udp", "--cls-set", "lever.backlash_mm=1"], "over UDP"),
+    ],
+)
+def test_cli_bad_unit_or_spec_is_one_line_exit_2_before_any_run(argv, needle, capsys):
+    with pytest.raises(SystemExit) as ei:
+        cli_main(["qualify", *argv])
+    assert ei.value.code == 2
+    cap = capsys.readouterr()
+    lines = cap.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("cls-env qualify: error:") and needle in lines[0]
+    assert "running" not in cap.err and cap.out == ""
+
+
+def test_cli_faulty_unit_fails_with_the_failing_checks_listed(tmp_path, capsys):
+    rc = cli_main(
+        ["qualify", "--cls-set", "feel.reference_mass_kg=70", "--tests", "control_dynamics", "--out", str(tmp_path),
+         "--no-plots"]
+    )  # fmt: skip
+    out = capsys.readouterr().out
+    assert rc == 1
+    assert "overrides: feel.reference_mass_kg=70" in out and "spec (nominal)" in out
+    assert "failing checks (" in out and "control_dynamics.d0.1.+12.5mm.first_zero_crossing: measured" in out
+    assert "overall: FAIL" in out
+    data = json.loads((tmp_path / "report.json").read_text())
+    assert data["header"]["unit"]["overrides"] == "feel.reference_mass_kg=70"
+
+
+def test_cli_spec_file_and_inner_loop_file_are_the_unit_and_the_reference(tmp_path, capsys):
+    from cls_env.feel_spec import FeelSpec
+
+    spec = FeelSpec.nominal("fly-by-wire", preload_N=4.8).save(tmp_path / "soft.json")
+    il = tmp_path / "il.json"
+    il.write_text(json.dumps({"velocity_bandwidth_hz": 60.0}))
+    rc = cli_main(
+        ["qualify", "--spec", str(spec), "--inner-loop", str(il), "--cls-set", "inner_loop.gain_scale=1.0",
+         "--tests", "static_sweep", "--out", "", "--json"]
+    )  # fmt: skip
+    d = json.loads(capsys.readouterr().out)
+    assert rc == 1  # the healthy 8 N unit against a 4.8 N spec
+    assert d["header"]["spec"]["file"] == str(spec)
+    assert (
+        d["header"]["unit"]["overrides"] == "inner_loop.velocity_bandwidth_hz=60.0, inner_loop.gain_scale=1.0"
+    )
+    bo = next(t for t in d["tests"] if t["name"] == "static_sweep.breakout_pull")
+    assert bo["passed"] is False and bo["reference"] == pytest.approx(5.18, abs=0.1)
