@@ -1,41 +1,94 @@
 """``cls-env tune``: search the CLS inner-loop gains on the emulator (see
-:mod:`cls_env.qualification.tuning`), print gains and margins, write the result as a JSON
+:mod:`cls_env.qualification.tuning`) so that the unit qualifies against its feel spec with
+the force feel tracked as closely as the gains allow.
+
+The unit to tune is the emulator with ``--profile`` selected, then ``--start FILE`` (an
+``InnerLoopParams`` JSON: the same as ``--cls-set inner_loop.FIELD=VALUE`` for each field
+of the file), then each ``--cls-set PATH=VALUE`` applied (e.g.
+``--cls-set inner_loop.gain_scale=0.1`` for a mistuned start; ``--gain-scale X`` is gone,
+write that instead). The spec is ``--spec FILE`` or the nominal spec of the profile.
+
+Every evaluation is the qualification exactly as ``cls-env qualify`` runs it (every test,
+every ``--damping-settings``, ``--seed``) plus the force-tracking checks; the search's
+best is then verified by running that qualification again, and the output says whether
+the two agree. It prints gains, margins and the verification, writes the result as a JSON
 file of :class:`hardware.params.InnerLoopParams` fields (``--out``, read back with
-``InnerLoopParams(**json.load(f))`` or ``cls-env qualify --inner-loop FILE``) and a
-``tune_report.json`` next to it (margins, history, the gains at the hinge for hardware),
-then verify the result with the qualification over the damping range. Exit status 0 if the
-tuned CLS qualifies, 1 otherwise.
+``cls-env qualify --inner-loop FILE``) and a ``tune_report.json`` next to it (margins,
+history, the header, the gains at the hinge for hardware). Exit status 0 if the tuned CLS
+qualifies, 1 otherwise, 2 for a bad command line.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from hardware.params import PROFILES, EmulatorConfig, InnerLoopParams
 
+from .qualify import _Gone, add_unit_arguments, load_spec, one_line_errors, unit_overrides
+from .qualify import pct as _pct
 
-def _pct(v: float) -> str:
-    return "not measurable" if v != v else f"{v:+.0%}"
+
+def _figure(c) -> str:
+    if c is None:
+        return "no check"
+    return (
+        f"{c.name} {c.measured:.4g} vs {c.reference:.4g} ±{c.tolerance:.3g} {c.unit} "
+        f"(margin {_pct(c.margin_fraction)})"
+    )
+
+
+def _describe(e, label: str, start_eval=None) -> list[str]:
+    il = e.params
+    lines = [
+        f"  {label}: f_v {il.velocity_bandwidth_hz:.3g} Hz, f_p {il.position_bandwidth_hz:.3g} Hz, "
+        f"f_i {il.integral_corner_hz:.3g} Hz; score {e.score:+.3f}"
+    ]
+    if e.error:
+        lines.append(f"    {e.error}")
+        return lines
+    qw = e.qualification_worst
+    note = ""
+    if (
+        start_eval is not None
+        and qw is not None
+        and start_eval.report is not None
+        and e.params != start_eval.params
+    ):
+        same = {c.name: c for c in start_eval.report.checks}.get(qw.name)
+        if same is not None and math.isclose(same.measured, qw.measured, rel_tol=1e-9, abs_tol=1e-12):
+            note = " -- the same figure at the start: the gains do not change this check"
+    lines.append(
+        f"    qualification {'PASS' if e.qualified else 'FAIL'} "
+        f"({sum(not c.passed for c in e.report.checks)} of {len(e.report.checks)} checks failing), "
+        f"worst {_figure(qw)}{note}"
+    )
+    for c in e.tracking:
+        lines.append(f"    tracking {'PASS' if c.passed else 'FAIL'} {_figure(c)}")
+    return lines
 
 
 def run_tune(args: argparse.Namespace) -> int:
-    from cls_env.qualification import QualificationOptions, qualify_emulator
-    from cls_env.qualification.tuning import tune_inner_loop, write_inner_loop_json
-
-    from .qualify import load_inner_loop
+    from cls_env.qualification.tuning import tune_inner_loop, verify, write_inner_loop_json
 
     t0 = time.perf_counter()
-    cfg = EmulatorConfig().with_profile(PROFILES[args.profile])
-    start = load_inner_loop(args.start) if args.start else InnerLoopParams()
-    if args.gain_scale is not None:
-        start = replace(start, gain_scale=args.gain_scale)
-    cfg = replace(cfg, inner_loop=start)
+    profile = PROFILES[args.profile]
+    base = EmulatorConfig().with_profile(profile)
+    overrides = unit_overrides(args, base, inner_loop_file=args.start)
+    spec, spec_file = load_spec(args, profile.name)
     settings = tuple(args.damping_settings)
+    if not (isinstance(args.budget, int) and args.budget >= 4):
+        args._parser.error(f"--budget must be an integer >= 4 evaluations, got {args.budget}")
+    if min(settings) > 0.033 + 1e-9 or max(settings) < 0.3 - 1e-9:
+        args._parser.error(f"--damping-settings must cover at least 0.033-0.3, got {list(settings)}")
+    from hardware.overrides import apply_overrides, describe_overrides
+
+    cfg = apply_overrides(base, overrides)
 
     def progress(k: int, il: InnerLoopParams, score: float) -> None:
         if not args.json:
@@ -45,46 +98,88 @@ def run_tune(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
 
-    res = tune_inner_loop(
-        cfg, damping_settings=settings, budget=args.budget, seed=args.seed, progress=progress
-    )
+    res = tune_inner_loop(cfg, spec=spec, damping_settings=settings, budget=args.budget, seed=args.seed,
+                          progress=progress)  # fmt: skip
     out = Path(args.out)
     write_inner_loop_json(out, res.best)
     tuned = replace(cfg, inner_loop=res.best)
-    report = qualify_emulator(tuned, options=QualificationOptions(damping_settings=settings), seed=args.seed)
+    # the verification: the qualification of the tuned unit, its header naming the unit as
+    # the user's overrides plus the tuned gains
+    tuned_overrides = dict(overrides)
+    tuned_overrides.update({f"inner_loop.{k}": v for k, v in asdict(res.best).items()})
+    report, agreement = verify(res, base, cls_overrides=tuned_overrides, spec_file=spec_file)
     d = res.as_dict(tuned)
-    d["qualification"] = {"passed": report.passed, "worst_margin_fraction": report.worst_margin_fraction,
-                          "groups": [g.as_dict() for g in report.results]}  # fmt: skip
-    d["profile"] = cfg.profile.name
+    d["header"] = report.header
+    d["start_unit_overrides"] = describe_overrides(overrides)
+    d["verification"] = {
+        "passed": report.passed,
+        "worst_check": report.worst.name if report.worst else None,
+        "worst_margin_fraction": report.worst_margin_fraction,
+        "agreement": agreement,
+        "groups": [g.as_dict() for g in report.results],
+    }
+    d["qualification"] = {"passed": report.passed, "worst_margin_fraction": report.worst_margin_fraction}
+    d["profile"] = profile.name
     d["damping_settings"] = list(settings)
     d["wall_s"] = round(time.perf_counter() - t0, 1)
+    from cls_env.qualification.provenance import json_safe
+
+    d = json_safe(d)
     rep_path = out.with_name("tune_report.json")
-    rep_path.write_text(json.dumps(d, indent=1, default=str))
+    rep_path.write_text(json.dumps(d, indent=1, default=str, allow_nan=False))
     d["files"] = {"inner_loop": str(out), "report": str(rep_path)}
     if args.json:
-        print(json.dumps(d, default=str))
+        print(json.dumps(d, default=str, allow_nan=False))
     else:
-        b, s = res.best, res.start
-        print(f"cls-env tune: {cfg.profile.name}, damping {list(settings)}, {len(res.history)} evaluations")
-        print(f"  start: f_v {s.velocity_bandwidth_hz:.3g} Hz, f_p {s.position_bandwidth_hz:.3g} Hz, "
-              f"f_i {s.integral_corner_hz:.3g} Hz; score {res.start_score:+.3f}, worst {res.start_worst.name} "
-              f"margin {_pct(res.start_worst.margin_fraction)}")  # fmt: skip
-        print(f"  tuned: f_v {b.velocity_bandwidth_hz:.3g} Hz, f_p {b.position_bandwidth_hz:.3g} Hz, "
-              f"f_i {b.integral_corner_hz:.3g} Hz; score {res.best_score:+.3f}, worst {res.best_worst.name} "
-              f"margin {_pct(res.best_worst.margin_fraction)}")  # fmt: skip
+        h = report.header
+        print(
+            f"cls-env tune {h['tool_version']}, {h['date_utc']}: {profile.name}, damping {list(settings)}, "
+            f"{len(res.history)} evaluations, seed {args.seed}"
+        )
+        print(f"  unit: overrides {describe_overrides(overrides)}")
+        print(f"  spec ({h['spec']['file']}): {h['spec']['description']}")
+        print(
+            "  objective: every qualification and tracking check must pass (score < -1 until they do), "
+            "then the mean tracking margin (0..1)"
+        )
+        for line in _describe(res.start_eval, "start"):
+            print(line)
+        for line in _describe(res.best_eval, "tuned", res.start_eval):
+            print(line)
+        top = max(res.history, key=lambda h: h[3])
+        if res.best == res.start:
+            print(
+                f"    kept the start's gains: no candidate scored more than {res.tie:g} above it (best seen "
+                f"{top[3]:+.3f} at f_v {top[0]:.3g} Hz, f_p {top[1]:.3g} Hz, f_i {top[2]:.3g} Hz)"
+            )
+        elif top[3] > res.best_score:
+            print(
+                f"    the least aggressive of the candidates within {res.tie:g} of the best score ({top[3]:+.3f} at "
+                f"f_v {top[0]:.3g} Hz, f_p {top[1]:.3g} Hz, f_i {top[2]:.3g} Hz)"
+            )
         hw = d["hardware_gains_at_hinge"]
         print(f"  at the hinge (J = {hw['inertia_kgm2']:.3f} kg m^2): k_pos {hw['k_pos_per_s']:.4g} 1/s, "
               f"k_vel {hw['k_vel_Nms_per_rad']:.4g} N m s/rad, k_int {hw['k_int_Nm_per_rad']:.4g} N m/rad")  # fmt: skip
-        print(f"  qualification of the tuned CLS: {'PASS' if report.passed else 'FAIL'} "
-              f"(worst margin {report.worst_margin_fraction:+.0%} of its tolerance)")  # fmt: skip
+        print(
+            f"  verification (cls-env qualify of the tuned unit): {'PASS' if report.passed else 'FAIL'}, "
+            f"worst {_figure(report.worst)}"
+        )
+        print(f"    {agreement}")
         print(f"  wrote {out} and {rep_path}")
     return 0 if report.passed else 1
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "tune", help="search the CLS inner-loop gains on the emulator for the best qualification margin"
+        "tune",
+        help="search the CLS inner-loop gains on the emulator so that it qualifies against a feel spec",
+        description="Tune the inner loop of the emulated CLS against a feel spec. The unit is the "
+        "emulator with --profile selected, then --start FILE (the same as --cls-set "
+        "inner_loop.FIELD=VALUE for each field in it), then each --cls-set applied; a mistuned start "
+        "is e.g. --cls-set inner_loop.gain_scale=0.1 (--gain-scale is gone). Exit status 0 if the "
+        "tuned unit qualifies, 1 if not, 2 for a bad command line.",
     )
+    one_line_errors(p)
     p.add_argument("--profile", choices=sorted(PROFILES), default="fly-by-wire")
     p.add_argument(
         "--damping-settings",
@@ -94,10 +189,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="S",
         help="damping range to qualify and keep stable (must cover 0.033-0.3)",
     )
-    p.add_argument("--start", help="InnerLoopParams JSON to start from (default: the emulator's defaults)")
-    p.add_argument("--gain-scale", type=float, help="mistune the start: multiply its velocity gain")
-    p.add_argument("--budget", type=int, default=30, help="objective evaluations (about 1-2 s each)")
+    add_unit_arguments(
+        p,
+        inner_loop_option="--start",
+        inner_loop_help="InnerLoopParams JSON to start from: the same as --cls-set "
+        "inner_loop.FIELD=VALUE for each field (applied before --cls-set); default the emulator's",
+    )
+    p.add_argument(
+        "--gain-scale", action=_Gone, replacement="--cls-set inner_loop.gain_scale={v}", metavar="X"
+    )
+    p.add_argument(
+        "--budget", type=int, default=30, help="objective evaluations (a full qualification each, 3-4 s)"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="inner_loop.json", help="tuned InnerLoopParams JSON file")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
-    p.set_defaults(func=run_tune)
+    p.set_defaults(func=run_tune, _parser=p)
