@@ -234,7 +234,7 @@ class FeelSpec:
             raise ValueError(f"{p}: specs are written as JSON (TOML is read too); use a .json name")
         if p.parent and not p.parent.exists():
             raise ValueError(f"cannot write {p}: directory {p.parent} does not exist")
-        p.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        p.write_text(json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n")
         return p
 
     # -- the feel -------------------------------------------------------------------------

@@ -106,6 +106,7 @@ from scipy import signal
 from scipy.linalg import expm
 
 from .feel_spec import FeelSpec
+from .jsonsafe import finite_or_none
 from .tasks import TaskScore
 
 __all__ = [
@@ -139,22 +140,6 @@ CORNER_HZ = 3.0
 VIBRATION_BAND_HZ = (5.0, 50.0)
 #: the travel margin inside which samples are judged, m
 _TRAVEL_MARGIN_M = 2e-3
-
-
-def finite_or_none(v: Any) -> Any:
-    """``v`` with every non-finite float replaced by None (recursively), for JSON."""
-    if isinstance(v, dict):
-        return {k: finite_or_none(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [finite_or_none(x) for x in v]
-    if isinstance(v, (np.floating, float)):
-        f = float(v)
-        return f if math.isfinite(f) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    return v
 
 
 @dataclass(frozen=True)

@@ -14,12 +14,12 @@ replies instead of sleeping (``Cls2SimBackend.busy_wait``).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 
 import numpy as np
 
+from ..jsonsafe import dumps
 from .options import add_cls_set
 
 
@@ -115,7 +115,7 @@ def run_bench_loop(
             if server is not None:
                 server.stop()
     if json_out:
-        print(json.dumps(result))
+        print(dumps(result))
     else:
         print(f"cls-env bench-loop ({backend}, {seconds:g} s at {1 / be.control_period_s:.0f} Hz)")
         print(rep.text())

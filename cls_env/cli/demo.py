@@ -8,11 +8,11 @@ It shows the drive model's behaviours and the coupling to the aircraft's height.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
 
+from ..jsonsafe import dumps
 from .options import add_cls_set
 
 PHASES = (
@@ -77,7 +77,7 @@ def run_demo(
     sim = rows[-1]["t_s"]
     if json_out:
         print(
-            json.dumps(
+            dumps(
                 {
                     "profile": profile,
                     "seed": seed,

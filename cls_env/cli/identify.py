@@ -17,7 +17,6 @@ plots; ``--json`` prints one JSON object with a ``rows`` list (one row per dampi
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -26,6 +25,7 @@ from pathlib import Path
 from hardware.params import PROFILES
 
 from ..identification.experiments import PAPER_DAMPING_SETTINGS
+from ..jsonsafe import dumps
 from .options import add_cls_set
 
 
@@ -122,7 +122,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         d = result.as_dict()
         d["files"] = files
-        print(json.dumps(d))
+        print(dumps(d))
     else:
         print(
             f"cls-env identify: {result.metadata.get('backend', 'recording')}, seed {result.metadata.get('seed')}"

@@ -41,6 +41,8 @@ from typing import Any
 
 import numpy as np
 
+from ..jsonsafe import dumps
+
 __all__ = ["Dataset", "Recording", "FORMAT", "FORMAT_VERSION", "DATASET_KINDS"]
 
 FORMAT = "cls-env-identification-recording"
@@ -164,11 +166,11 @@ class Recording:
             path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
         arrays: dict[str, np.ndarray] = {}
         meta = dict(self.metadata, format=FORMAT, format_version=FORMAT_VERSION)
-        arrays["metadata_json"] = np.array(json.dumps(meta))
+        arrays["metadata_json"] = np.array(dumps(meta))
         for d in self.datasets:
             for k, v in d.signals.items():
                 arrays[f"{d.name}/{k}"] = v
-            arrays[f"{d.name}/attrs_json"] = np.array(json.dumps(dict(d.attrs, kind=d.kind)))
+            arrays[f"{d.name}/attrs_json"] = np.array(dumps(dict(d.attrs, kind=d.kind)))
         for k, v in self.tables.items():
             arrays[f"tables/{k}"] = v
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -243,7 +245,7 @@ class Recording:
         out.mkdir(parents=True, exist_ok=True)
         meta = dict(self.metadata, format=FORMAT, format_version=FORMAT_VERSION)
         meta["dataset_order"] = [d.name for d in self.datasets]
-        (out / "metadata.json").write_text(json.dumps(meta, indent=1))
+        (out / "metadata.json").write_text(dumps(meta, indent=1))
         for d in self.datasets:
             names = list(d.signals)
             data = (
@@ -254,7 +256,7 @@ class Recording:
             np.savetxt(
                 out / f"{d.name}.csv", data, delimiter=",", header=",".join(names), comments="", fmt="%.10g"
             )
-            (out / f"{d.name}.attrs.json").write_text(json.dumps(dict(d.attrs, kind=d.kind), indent=1))
+            (out / f"{d.name}.attrs.json").write_text(dumps(dict(d.attrs, kind=d.kind), indent=1))
         for k, v in self.tables.items():
             np.savetxt(out / f"table_{k}.csv", np.asarray(v, float), header=k, comments="", fmt="%.12g")
         return out

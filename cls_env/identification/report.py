@@ -3,12 +3,12 @@ as PNG (matplotlib, imported lazily; ``pip install 'cls-env[plots]'``)."""
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
+from ..jsonsafe import dumps
 from .pipeline import IdentificationResult
 
 __all__ = ["format_table", "write_json", "write_plots", "PLOTS_HINT"]
@@ -113,7 +113,7 @@ def format_table(result: IdentificationResult) -> str:
 def write_json(result: IdentificationResult, path: str | Path) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(result.as_dict(), indent=1))
+    p.write_text(dumps(result.as_dict(), indent=1))
     return p
 
 
