@@ -155,6 +155,9 @@ def drive_step(d, p, gx, gy, ftr, ptr_button, tb_up, tb_down, pos):
     k = d[_D.K]
     ts = p[_DP.TS]
     half = p[_DP.HALF_TRAVEL]
+    # a trim that follows the lever stays a micrometre inside the travel, so that the gearing's
+    # interpolation to hinge units cannot put it past the CLS's own limit
+    inside = half - 1e-6
     # anti-gravity command runs continuously (so it is settled when the spring releases)
     d[_D.AG] += p[_DP.AG_ALPHA] * (-interp(pos, gx, gy) - d[_D.AG])
     # PTR latch toggles on each push (rising edge), once initialised like every button
@@ -166,7 +169,7 @@ def drive_step(d, p, gx, gy, ftr, ptr_button, tb_up, tb_down, pos):
     if k < n0:
         # BP = 0: the trim command takes the measured position (unit-delayed in the paper)
         d[_D.BP] = 0.0
-        d[_D.TRIM] = pos
+        d[_D.TRIM] = min(max(pos, -inside), inside)
         d[_D.SCALE] = 100.0
         d[_D.OFFSET_N] = 0.0
         d[_D.RELEASED] = 0.0
@@ -187,7 +190,9 @@ def drive_step(d, p, gx, gy, ftr, ptr_button, tb_up, tb_down, pos):
         d[_D.BP] = 1.0
         if released:
             d[_D.SCALE] = 0.0
-            d[_D.TRIM] = pos  # follows; the last value is the anchor at release
+            # follows (the last value is the anchor at release), within the travel: a lever
+            # pressed past its travel limit must not command a trim the CLS refuses
+            d[_D.TRIM] = min(max(pos, -inside), inside)
             d[_D.OFFSET_N] = d[_D.AG] if p[_DP.AG_ENABLE] > 0.0 else 0.0
             d[_D.TB_FROZEN] = 0.0
         else:
@@ -200,7 +205,7 @@ def drive_step(d, p, gx, gy, ftr, ptr_button, tb_up, tb_down, pos):
                     frozen = 1.0  # an external force keeps the lever from following
                 else:
                     t = d[_D.TRIM] + direction * p[_DP.TB_RATE] * ts
-                    d[_D.TRIM] = min(max(t, -half), half)
+                    d[_D.TRIM] = min(max(t, -inside), inside)
             d[_D.TB_FROZEN] = frozen
     d[_D.OOD] = 1.0 if abs(pos - d[_D.TRIM]) > p[_DP.OOD] else 0.0
     d[_D.K] = k + 1.0

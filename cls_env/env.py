@@ -18,6 +18,7 @@ from hardware.params import EmulatorConfig, FeelParams, SpringProfile, get_profi
 
 from .aircraft import HeaveModel, HeaveParams
 from .drive_model import DriveParams
+from .envelope import EnvelopeParams, ForceEnvelope
 from .feel_spec import FeelSpec
 from .gearing import Gearing
 from .gust import LIGHT_TURBULENCE_SIGMA_W_MPS, GustGenerator
@@ -191,6 +192,7 @@ class CLSCollectiveEnv(gym.Env):
         cls_overrides: dict[str, Any] | None = None,
         feel_spec: FeelSpec | str | None = None,
         identified: dict[str, Any] | str | None = None,
+        force_envelope: EnvelopeParams | None | str = "default",
     ):
         super().__init__()
         self.profile = get_profile(profile)
@@ -288,10 +290,21 @@ class CLSCollectiveEnv(gym.Env):
         # the emulator runs the whole agent step in one compiled call; other backends (and an
         # emulator whose replies are delayed) go through the same compiled pieces around
         # their Python exchange
-        can_fuse = backend == "emulator" and getattr(self.backend, "supports_fused", True)
+        # the envelope bounds a force injected into hardware (a person may hold the grip); the
+        # emulator's simulated hand is no person: off there unless asked for
+        if isinstance(force_envelope, str) and force_envelope == "default":
+            force_envelope = EnvelopeParams() if backend != "emulator" else None
+        if force_envelope is not None and not isinstance(force_envelope, EnvelopeParams):
+            raise ValueError(f"force_envelope must be an EnvelopeParams or None, got {force_envelope!r}")
+        self.envelope = ForceEnvelope(force_envelope) if force_envelope is not None else None
+        can_fuse = (
+            backend == "emulator" and getattr(self.backend, "supports_fused", True) and self.envelope is None
+        )
         self.fused = can_fuse if fused is None else bool(fused)
         if self.fused and not can_fuse:
-            raise ValueError("fused=True needs backend='emulator' without a latency fault")
+            raise ValueError(
+                "fused=True needs backend='emulator' without a latency fault or a force envelope"
+            )
         self.gravity_table = (gx, gG)
         trim_frac = starting_trim if start == "flight" else 0.0
         self.starting_trim_m = (trim_frac - 0.5) * 2 * half
@@ -312,7 +325,8 @@ class CLSCollectiveEnv(gym.Env):
             self.feel_spec.mass_kg,
             drive,
         )
-        self.host = ClsHost(self.backend, self.gearing, settings, gx, gG)
+        self.host = ClsHost(self.backend, self.gearing, settings, gx, gG, envelope=self.envelope)
+        self._closed = False
         self.heave = HeaveModel(HeaveParams(), 1.0 / control_hz)
 
         self._signals = observation_signals(half, self.max_grip_force_N)
@@ -337,7 +351,10 @@ class CLSCollectiveEnv(gym.Env):
 
     # ------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if self._closed:
+            raise RuntimeError("reset() after close(): make a new env")
         super().reset(seed=seed)
+        self._step_counts = self._link_counts(None)
         rng = self.np_random
         x0 = float(rng.uniform(-0.9, 0.9)) * self.half_travel_m
         if options and "lever_position_m" in options:
@@ -359,8 +376,12 @@ class CLSCollectiveEnv(gym.Env):
         return obs, info
 
     def step(self, action):
+        if self._closed:
+            raise RuntimeError("step() after close(): make a new env")
         grip, ftr, ptr, trim, clipped = self._parse_action(action)
         n = self.n_sub
+        if self.envelope is not None:
+            self.envelope.reset_counts()
         gust = self._gust.block(n)
         host, heave = self.host, self.heave
         m_arm, c_arm, k_arm = self.arm
@@ -399,6 +420,7 @@ class CLSCollectiveEnv(gym.Env):
                 rec[k] = sig
         if self.record:
             self.recording.append(rec)
+        self._step_counts = self._link_counts(rec)
         sig = host.signals
         self._t = sig["time_s"]
         h, w = heave.height_m, heave.climb_rate_mps
@@ -434,18 +456,17 @@ class CLSCollectiveEnv(gym.Env):
 
     # ------------------------------------------------------------------------------
     def _parse_action(self, action):
+        keys = sorted(self.action_space.spaces)
         if not isinstance(action, dict):
-            raise ValueError(
-                f"action must be a dict with keys {sorted(self.action_space.spaces)}, "
-                f"got {type(action).__name__}"
-            )
+            raise ValueError(f"action must be a dict with keys {keys}, got {type(action).__name__}")
         missing = set(self.action_space.spaces) - set(action)
         if missing:
-            raise ValueError(
-                f"action is missing {sorted(missing)}; expected keys {sorted(self.action_space.spaces)}"
-            )
+            raise ValueError(f"action is missing {sorted(missing)}; expected keys {keys}")
+        extra = set(action) - set(self.action_space.spaces)
+        if extra:
+            raise ValueError(f"action has unknown keys {sorted(map(str, extra))}; expected keys {keys}")
         key = self._hand_key
-        g = np.asarray(action[key], dtype=float).reshape(-1)
+        g = real_array(action[key], f"action[{key!r}]").reshape(-1)
         if g.size != 1:
             raise ValueError(f"action[{key!r}] must have shape (1,), got {np.shape(action[key])}")
         gv = float(g[0])
@@ -456,13 +477,13 @@ class CLSCollectiveEnv(gym.Env):
         out = []
         for name, n in (("ftr", 2), ("ptr", 2), ("trim", 3)):
             v = action[name]
-            try:
-                iv = int(np.asarray(v).reshape(()))
-            except (TypeError, ValueError):
-                raise ValueError(f"action[{name!r}] must be an integer in 0..{n - 1}, got {v!r}") from None
-            if iv != np.asarray(v).reshape(()) or not 0 <= iv < n:
+            a = np.asarray(v)
+            if a.dtype.kind not in "iubf" or a.size != 1:
                 raise ValueError(f"action[{name!r}] must be an integer in 0..{n - 1}, got {v!r}")
-            out.append(iv)
+            x = a.reshape(())
+            if not (np.isfinite(x) and x == np.round(x) and 0 <= x < n):
+                raise ValueError(f"action[{name!r}] must be an integer in 0..{n - 1}, got {v!r}")
+            out.append(int(x))
         return gv, bool(out[0]), bool(out[1]), out[2], clipped
 
     def _observation(self, sig) -> np.ndarray:
@@ -472,6 +493,29 @@ class CLSCollectiveEnv(gym.Env):
         href = float(self.task.reference_height_m(sig["time_s"]))
         return build_observation(v, href, self._obs_index, self.observation_space)[0]
 
+    def _link_counts(self, rec: np.ndarray | None) -> dict[str, Any]:
+        """This step's link and envelope counts, over all of its control periods."""
+        stale = 0 if rec is None else int(rec.shape[0] - np.count_nonzero(rec[:, SIG.measurement_fresh]))
+        out: dict[str, Any] = {"stale_periods": stale}
+        if self.envelope is not None:
+            out.update(self.envelope.counts())
+            out["emergency_stop"] = self.envelope.stopped
+        return out
+
+    def emergency_stop(self) -> None:
+        """Latch the emergency stop of the force envelope: from the next period nothing is
+        injected and the host commands no force offset (anti-gravity included) until
+        :meth:`clear_emergency_stop`; ``reset`` does not clear it. Needs a force envelope (on by
+        default for CLS2Sim hardware, ``force_envelope=EnvelopeParams()`` elsewhere)."""
+        if self.envelope is None:
+            raise ValueError("this env has no force envelope (force_envelope=None); nothing is injected")
+        self.envelope.emergency_stop()
+
+    def clear_emergency_stop(self) -> None:
+        """Release the emergency stop; the injected force ramps back at the slew limit."""
+        if self.envelope is not None:
+            self.envelope.clear()
+
     def _info(self, sig, clipped, reason) -> dict[str, Any]:
         info = dict(sig)
         info["aircraft_height_m"] = self.heave.height_m
@@ -479,6 +523,7 @@ class CLSCollectiveEnv(gym.Env):
         info["reference_height_m"] = float(self.task.reference_height_m(sig["time_s"]))
         info["action_clipped"] = clipped
         info["termination_reason"] = reason
+        info.update(self._step_counts)
         self._last_info = info
         return info
 
@@ -524,7 +569,9 @@ class CLSCollectiveEnv(gym.Env):
         return img
 
     def close(self):
-        self.backend.close()
+        if not getattr(self, "_closed", False):
+            self._closed = True
+            self.backend.close()
 
 
 OBSERVATION_TABLE = markdown_table(observation_signals(0.05, 100.0))
@@ -596,6 +643,15 @@ def _load_identified(identified) -> tuple[dict[str, Any] | None, str]:
     raise ValueError(f"identified must be a dict or a JSON file path, got {type(identified).__name__}")
 
 
+def real_array(value, name: str) -> np.ndarray:
+    """``value`` as a float array if it holds real numbers only (ints or floats, not bools,
+    complex numbers, strings or objects); a ValueError naming ``name`` otherwise."""
+    a = np.asarray(value)
+    if a.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be a real number (int or float), got {value!r}")
+    return a.astype(float, copy=False)
+
+
 def _check_range(name: str, value, lo: float, hi: float) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ValueError(f"{name} must be a number in [{lo}, {hi}], got {value!r}")
@@ -613,7 +669,11 @@ class RLActionWrapper(gym.ActionWrapper):
         self._key = env.unwrapped._hand_key
 
     def action(self, act):
-        a = np.asarray(act, dtype=float).reshape(4)
+        a = real_array(act, "action").reshape(-1)
+        if a.size != 4:
+            raise ValueError(f"action must have 4 values, got {a.size}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
         trim = 1 if a[3] > 1 / 3 else (2 if a[3] < -1 / 3 else 0)
         return {
             self._key: np.array([a[0]], np.float32),

@@ -15,6 +15,7 @@ from hardware.backend import Backend, Commands
 from hardware.params import DAMPING_BASE_NS_PER_MM, SpringProfile
 
 from .drive_model import D, DriveParams
+from .envelope import ForceEnvelope
 from .gearing import Gearing, lut
 from .period import CMD, HC, SIG, host_post, host_pre
 from .reference_force import FeelModel, ReferenceForce
@@ -66,9 +67,11 @@ class ClsHost:
 
     def __init__(
         self, backend: Backend, gearing: Gearing, settings: HostSettings,
-        gravity_x_m: np.ndarray, gravity_F_N: np.ndarray,
+        gravity_x_m: np.ndarray, gravity_F_N: np.ndarray, envelope: ForceEnvelope | None = None,
     ):  # fmt: skip
         self.backend = backend
+        #: bounds the pilot's force before it is injected (:mod:`cls_env.envelope`); None: off
+        self.envelope = envelope
         self.gearing = gearing
         self.settings = settings
         self.gx = np.ascontiguousarray(gravity_x_m, float)
@@ -150,6 +153,14 @@ class ClsHost:
             self._d, self._dp, self.gx, self.gy, self.hc, *self.tables, bool(ftr), bool(ptr), bool(tb_up),
             bool(tb_down), self._m.hinge_angle_rad, c,
         )  # fmt: skip
+        env = self.envelope
+        if env is not None:
+            x = float(lut(float(self._m.hinge_angle_rad), self.tables[0], self.tables[1]))
+            hand_force_N = env.apply(
+                hand_force_N, x, self.settings.drive.half_travel_m, self.backend.control_period_s
+            )
+            if env.stopped:
+                c[CMD.OFFSET_NM] = 0.0  # emergency stop: no force offset at all
         key = c.tobytes()
         if key != self._cmd_key or self._cmd_obj is None:
             self._cmd_obj = Commands(

@@ -40,7 +40,7 @@ from hardware.emulator import LANE_ROWS, LANES, lanes_period
 from hardware.emulator import S as ES
 from hardware.noalloc import njit_noalloc
 
-from .env import CLSCollectiveEnv, build_observation
+from .env import CLSCollectiveEnv, build_observation, real_array
 from .period import SIG, aircraft_period, hand_force, host_period_pre, host_post
 
 __all__ = ["CLSCollectiveVectorEnv", "fused_batch_step", "NOISE_STEPS"]
@@ -264,7 +264,12 @@ class CLSCollectiveVectorEnv(VectorEnv):
     def step(self, actions: dict[str, np.ndarray]):
         N, n = self.num_envs, self._n
         e0 = self.envs[0]
-        grip = np.asarray(actions[self._key], dtype=float).reshape(N)
+        if not isinstance(actions, dict) or set(actions) != {self._key, "ftr", "ptr", "trim"}:
+            got = sorted(map(str, actions)) if isinstance(actions, dict) else type(actions).__name__
+            raise ValueError(
+                f"actions must be a dict with keys {sorted([self._key, 'ftr', 'ptr', 'trim'])}, got {got}"
+            )
+        grip = real_array(actions[self._key], f"actions[{self._key!r}]").reshape(N)
         if not np.all(np.isfinite(grip)):
             raise ValueError(f"actions[{self._key!r}] must be finite")
         clipped = (grip < -1) | (grip > 1)
@@ -272,7 +277,7 @@ class CLSCollectiveVectorEnv(VectorEnv):
         ints = {}
         for name, hi in (("ftr", 2), ("ptr", 2), ("trim", 3)):
             a = np.asarray(actions[name]).reshape(N)
-            if a.dtype.kind not in "iub" and not np.array_equal(a, np.round(a)):  # floats: whole
+            if a.dtype.kind not in "iubf" or (a.dtype.kind == "f" and not np.array_equal(a, np.round(a))):
                 raise ValueError(f"actions[{name!r}] must be integers in 0..{hi - 1}")
             if N and (a.min() < 0 or a.max() >= hi):
                 raise ValueError(f"actions[{name!r}] must be integers in 0..{hi - 1}")

@@ -266,3 +266,92 @@ def test_identified_reference_refuses_a_damping_setting_it_does_not_cover():
         gym.make("CLSCollective-v0", identified=str(Path(__file__)))
     env = gym.make("CLSCollective-v0", identified=json.loads(ident.read_text()))
     env.close()
+
+
+@pytest.mark.parametrize(
+    ("grip", "why"),
+    [("0.5", "real number"), (np.array([0.5 + 0j]), "real number"), (True, "real number"), (None, "real number")],
+)
+def test_grip_force_must_be_a_real_number(grip, why):
+    env = gym.make("CLSCollective-v0")
+    env.reset(seed=0)
+    before = env.unwrapped.host.signal_vector.copy()
+    with pytest.raises(ValueError, match=why):
+        env.step({"grip_force": grip, "ftr": 0, "ptr": 0, "trim": 0})
+    np.testing.assert_array_equal(env.unwrapped.host.signal_vector, before)  # state unchanged
+    env.close()
+
+
+def test_unknown_action_keys_and_step_after_close_are_refused():
+    env = gym.make("CLSCollective-v0")
+    env.reset(seed=0)
+    a = {"grip_force": np.array([0.1], np.float32), "ftr": 0, "ptr": 0, "trim": 0}
+    with pytest.raises(ValueError, match="unknown keys"):
+        env.step({**a, "trim_up": 1})
+    with pytest.raises(ValueError, match="integer"):
+        env.step({**a, "trim": "1"})
+    env.step(a)
+    env.close()
+    with pytest.raises(RuntimeError, match="close"):
+        env.step(a)
+    with pytest.raises(RuntimeError, match="close"):
+        env.reset(seed=1)
+    env.close()  # closing twice is fine
+
+
+def test_rl_wrapper_rejects_non_finite_values():
+    env = RLActionWrapper(gym.make("CLSCollective-v0"))
+    env.reset(seed=0)
+    for bad in ([0.0, float("nan"), 0.0, 0.0], [0.0, 0.0, 0.0, float("inf")], ["0", 0, 0, 0]):
+        with pytest.raises(ValueError):
+            env.step(np.array(bad) if not isinstance(bad[0], str) else bad)
+    env.step(np.array([0.1, 0.0, 0.0, 0.0], np.float32))
+    env.close()
+
+
+def test_force_envelope_bounds_what_is_injected_and_the_emergency_stop_latches():
+    from cls_env.envelope import EnvelopeParams
+    from cls_env.period import CMD
+
+    env = gym.make(
+        "CLSCollective-v0", task="hover", max_grip_force_N=100.0,
+        force_envelope=EnvelopeParams(max_force_N=20.0, max_slew_N_per_s=400.0, stop_band_mm=5.0),
+    )  # fmt: skip
+    u = env.unwrapped
+    assert not u.fused  # the envelope acts period by period
+    env.reset(seed=0, options={"lever_position_m": 0.0})
+    a = {"grip_force": np.array([1.0], np.float32), "ftr": 0, "ptr": 0, "trim": 0}  # 100 N asked
+    _, _, _, _, info = env.step(a)
+    # 10 periods of 1 ms at 400 N/s: the injected force ramps 0.4 N per period
+    assert info["grip_force_applied_N"] == pytest.approx(4.0)
+    assert info["envelope_slew_limited"] == 10 and info["envelope_force_limited"] == 10
+    for _ in range(20):
+        _, _, _, _, info = env.step(a)
+    assert info["grip_force_applied_N"] == pytest.approx(20.0)  # the force limit
+    # pulled toward the upper stop: within 5 mm of it the pull is cut
+    for _ in range(300):
+        _, _, _, _, info = env.step(a)
+        if info["envelope_stop_band_cut"]:
+            break
+    assert info["envelope_stop_band_cut"] > 0
+    assert info["position_frp_m"] > u.half_travel_m - 6e-3
+    # with the spring released (PTR) the host commands an anti-gravity offset up there...
+    for _ in range(150):
+        _, _, _, _, info = env.step({**a, "grip_force": np.array([0.0], np.float32), "ptr": 1})
+    assert abs(u.host.command_vector[CMD.OFFSET_NM]) > 0.5  # N m at the hinge
+    u.emergency_stop()
+    _, _, _, _, info = env.step(a)
+    # ...which the emergency stop zeroes with the injected force
+    assert info["emergency_stop"] and info["envelope_estop_periods"] == 10
+    assert info["grip_force_applied_N"] == 0.0 and u.host.command_vector[CMD.OFFSET_NM] == 0.0
+    env.reset(seed=1)
+    _, _, _, _, info = env.step(a)
+    assert info["emergency_stop"] and info["grip_force_applied_N"] == 0.0  # reset does not clear it
+    u.clear_emergency_stop()
+    _, _, _, _, info = env.step(a)
+    assert not info["emergency_stop"] and info["grip_force_applied_N"] == pytest.approx(4.0)
+    env.close()
+    plain = gym.make("CLSCollective-v0")
+    with pytest.raises(ValueError, match="no force envelope"):
+        plain.unwrapped.emergency_stop()
+    plain.close()
