@@ -20,7 +20,7 @@ import os
 import numpy as np
 
 from ..jsonsafe import dumps
-from .options import add_cls_set
+from .options import add_cls_set, add_message_id
 
 
 def run_bench_loop(
@@ -134,9 +134,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--host", default="127.0.0.1", help="CLS2Sim address (udp)")
     p.add_argument("--port", type=int, default=None, help="CLS2Sim port (udp); default: start a local server")
-    p.add_argument(
-        "--no-message-id", action="store_true", help="CLS2Sim without the message identifier option"
-    )
+    add_message_id(p)
     p.add_argument(
         "--no-pin", action="store_true", help="do not pin the loop and the local server to one core each"
     )

@@ -12,7 +12,7 @@ import os
 from typing import Any
 
 from ..gust import LIGHT_TURBULENCE_SIGMA_W_MPS
-from .options import add_cls_set
+from .options import add_cls_set, add_message_id
 
 TASKS = ("hover", "vertical", "pirouette", "circuit")
 PILOT_CHOICES = ("ocm", "tracker", "release", "sweep", "retrim", "none")
@@ -34,6 +34,7 @@ def run_fly(
     out: str | None = None,
     json_out: bool = False,
     print_result: bool = True,
+    message_id: bool = True,
     spec: Any = None,
     identified: Any = None,
     cls_set: list[str] | None = None,
@@ -88,6 +89,7 @@ def run_fly(
     backend_options: dict[str, Any] = {}
     if backend == "udp":
         backend_options["host"] = host
+        backend_options["message_id"] = bool(message_id)
         if port is not None:
             backend_options["port"] = int(port)
     elif backend != "emulator":
@@ -313,6 +315,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="cls-env identify --json output: adds the rendering-fidelity verdict (paper Figure 22)",
     )  # fmt: skip
     add_cls_set(p)
+    add_message_id(p)
 
     def _run(a: argparse.Namespace) -> int:
         try:
@@ -333,6 +336,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                 spec=a.spec,
                 identified=a.identified,
                 cls_set=a.cls_set,
+                message_id=not a.no_message_id,
             )
         except ValueError as exc:
             p.error(str(exc))

@@ -26,7 +26,7 @@ from hardware.params import PROFILES
 
 from ..identification.experiments import PAPER_DAMPING_SETTINGS
 from ..jsonsafe import dumps
-from .options import add_cls_set
+from .options import add_cls_set, add_message_id
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -89,6 +89,7 @@ def _run(args: argparse.Namespace) -> int:
             backend = Cls2SimBackend(
                 args.host, args.port, travel_rad=math.asin(profile.half_travel_m / r),
                 damping_ids=DEFAULT_DAMPING_IDS if args.send_damping else None,
+                message_id=not args.no_message_id,
             )  # fmt: skip
             name = f"udp {args.host}:{args.port}"
         try:
@@ -169,4 +170,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="directory for identification.json and the plots")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     add_cls_set(p)
+    add_message_id(p)
     p.set_defaults(func=_run)

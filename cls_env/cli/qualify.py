@@ -34,6 +34,8 @@ from pathlib import Path
 
 from hardware.params import PROFILES, EmulatorConfig, InnerLoopParams, LeverParams
 
+from .options import add_message_id
+
 
 def load_inner_loop(path: str | Path) -> InnerLoopParams:
     """An :class:`InnerLoopParams` from a JSON file (as written by ``cls-env tune``)."""
@@ -198,7 +200,7 @@ def run_qualify(args: argparse.Namespace) -> int:
             args.port,
             travel_rad=math.asin(spec.half_travel_m / r),
             damping_ids=DEFAULT_DAMPING_IDS if args.send_damping else None,
-            message_id=args.message_id,
+            message_id=not args.no_message_id,
             pace=not args.lockstep,
             timeout_s=(500e-3 if args.lockstep else 1e-3)
             if args.timeout_ms is None
@@ -308,9 +310,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="write the damping settings over UDP (the project server's IDs; unknown on real CLS2Sim)",
     )
-    p.add_argument(
-        "--message-id", action="store_true", help="CLS2Sim's Message Identifier option is on (udp)"
-    )
+    add_message_id(p)
     p.add_argument(
         "--lockstep",
         action="store_true",
