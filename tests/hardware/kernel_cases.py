@@ -47,3 +47,30 @@ def cases(n_long: int, n_short: int, backlash: bool = False) -> dict:
             Commands(damping_numerator=0.1, damping_denominator=1.0),
         )
     return out
+
+
+def run_lanes_and_one(emu, hand: np.ndarray, n_lanes: int, seed: int, clock_step_s: float = 0.0):
+    """Per-lane trajectories ``(one, lanes)`` of the one-emulator kernel and of the lane kernel
+    from ``emu``'s state: every lane with its own hand torque (``hand`` scaled), noise draws
+    and, with ``clock_step_s``, its own clock."""
+    from hardware.emulator import S, emulator_period, emulator_period_lanes
+
+    n = hand.size
+    rng = np.random.default_rng(seed)
+    nf = rng.uniform(-1.0, 1.0, (n, n_lanes, emu.config.rates.n_loop))
+    na = rng.standard_normal((n, n_lanes))
+    scale = np.linspace(1.0, 0.4, n_lanes)
+    s_one = np.tile(emu._s, (n_lanes, 1))
+    s_one[:, S.T] += clock_step_s * np.arange(n_lanes)
+    s_lanes = s_one.copy()
+    cmd = np.tile(emu._cmd[0], (n_lanes, 1))
+    one = np.empty((n, n_lanes, S.size))
+    lanes = np.empty_like(one)
+    for k in range(n):
+        h = hand[k] * scale
+        for j in range(n_lanes):
+            emulator_period(s_one[j], emu._p, emu._g_theta, emu._g_torque, cmd[j], h[j], nf[k, j], na[k, j])
+        emulator_period_lanes(s_lanes, emu._p, emu._g_theta, emu._g_torque, cmd, h, nf[k], na[k])
+        one[k] = s_one
+        lanes[k] = s_lanes
+    return one, lanes

@@ -12,6 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from kernel_cases import hand as moving_hand
+from kernel_cases import run_lanes_and_one
 from scipy.signal import butter, sosfiltfilt
 
 from hardware.backend import Commands
@@ -20,8 +21,6 @@ from hardware.emulator import (
     EmulatorBackend,
     P,
     S,
-    emulator_period,
-    emulator_period_lanes,
     emulator_run,
     emulator_run_reference,
 )
@@ -329,24 +328,8 @@ def test_lane_kernel_matches_one_emulator_kernel_with_faults(name, n_lanes):
     emu = make(cfg.faults, sensor_noise=cfg.sensor_noise, lever=cfg.lever)
     emu._load_commands(CMD, 0.0)
     emu.reset(hinge_angle_rad=0.01)
-    n = hand.size
-    rng = np.random.default_rng(2)
-    nf = rng.uniform(-1.0, 1.0, (n, n_lanes, cfg.rates.n_loop))
-    na = rng.standard_normal((n, n_lanes))
-    scale = np.linspace(1.0, 0.4, n_lanes)
-    s_one = np.tile(emu._s, (n_lanes, 1))
-    s_one[:, S.T] = 0.0137 * np.arange(n_lanes)  # every lane its own time
-    s_lanes = s_one.copy()
-    cmd = np.tile(emu._cmd[0], (n_lanes, 1))
-    one = np.empty((n, n_lanes, S.size))
-    lanes = np.empty_like(one)
-    for k in range(n):
-        h = hand[k] * scale
-        for j in range(n_lanes):
-            emulator_period(s_one[j], emu._p, emu._g_theta, emu._g_torque, cmd[j], h[j], nf[k, j], na[k, j])
-        emulator_period_lanes(s_lanes, emu._p, emu._g_theta, emu._g_torque, cmd, h, nf[k], na[k])
-        one[k] = s_one
-        lanes[k] = s_lanes
+    # every lane its own time (s_one[:, S.T] was 0.0137 s apart): the disturbance's phase
+    one, lanes = run_lanes_and_one(emu, hand, n_lanes, 2, clock_step_s=0.0137)
     assert np.ptp(one[..., S.TH_L]) > 1e-3
     np.testing.assert_allclose(lanes[..., S.TH_L], one[..., S.TH_L], rtol=0, atol=1e-6)
     np.testing.assert_allclose(lanes[..., S.XREF], one[..., S.XREF], rtol=0, atol=1e-6)

@@ -18,7 +18,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from kernel_cases import cases
+from kernel_cases import cases, run_lanes_and_one
 
 from hardware.backend import Commands
 from hardware.emulator import LANES, EmulatorBackend, P, S, emulator_period, emulator_period_lanes
@@ -32,24 +32,7 @@ def _both(cfg, hand, commands, n_lanes, seed=0):
     emu = EmulatorBackend(cfg, np.random.default_rng(seed))
     emu._load_commands(commands, 0.0)
     emu.reset(hinge_angle_rad=0.01)
-    n = hand.size
-    rng = np.random.default_rng(seed + 1)
-    nf = rng.uniform(-1.0, 1.0, (n, n_lanes, cfg.rates.n_loop))
-    na = rng.standard_normal((n, n_lanes))
-    scale = np.linspace(1.0, 0.4, n_lanes)  # every lane its own hand torque
-    s_one = np.tile(emu._s, (n_lanes, 1))
-    s_lanes = s_one.copy()
-    cmd = np.tile(emu._cmd[0], (n_lanes, 1))
-    one = np.empty((n, n_lanes, S.size))
-    lanes = np.empty_like(one)
-    for k in range(n):
-        h = hand[k] * scale
-        for j in range(n_lanes):
-            emulator_period(s_one[j], emu._p, emu._g_theta, emu._g_torque, cmd[j], h[j], nf[k, j], na[k, j])
-        emulator_period_lanes(s_lanes, emu._p, emu._g_theta, emu._g_torque, cmd, h, nf[k], na[k])
-        one[k] = s_one
-        lanes[k] = s_lanes
-    return one, lanes
+    return run_lanes_and_one(emu, hand, n_lanes, seed + 1)
 
 
 def _check(one, lanes):
