@@ -9,6 +9,12 @@ never a home-made scheduler). Each run is one CSV row of metrics
 completion order, and contain nothing that depends on the machine (no wall times), so a
 rerun with the same specs gives identical rows. A tqdm bar shows progress and
 :func:`summarise` prints a table per task/variant/pilot.
+
+The verdicts of every run compare with a feel spec and judge the unit under test as it is:
+``base=FlightSetup(feel_spec=FeelSpec.load("spec.json"), cls_overrides={...},
+identified=...)`` gives every run of :func:`grid` or :func:`random_sample` the same spec,
+unit overrides (faults) and identified reference; without a spec each run takes the nominal
+spec of its own profile (docs/verdicts.md).
 """
 
 from __future__ import annotations

@@ -80,3 +80,16 @@ def test_campaign_of_50_runs_is_identical_on_rerun_and_through_dask(tmp_path, ca
         with distributed.Client(cluster) as client:
             via_dask = run_campaign(specs, client, progress=False, summary=False)
     _same(first.rows, via_dask.rows)
+
+
+def test_campaign_runs_judge_against_the_base_spec_and_unit():
+    from cls_env.feel_spec import FeelSpec
+    from pilots.base import FlightSetup
+    from pilots.campaign import grid, run_campaign
+
+    base = FlightSetup(
+        feel_spec=FeelSpec.nominal("fly-by-wire"), cls_overrides={"feel.reference_mass_kg": 68.6}
+    )
+    specs = grid(tasks=("hover",), pilots=("sweep",), seeds=(0,), base=base)
+    rows = run_campaign(specs, max_workers=1, progress=False).rows
+    assert rows[0]["force_error_status"] == "fail" and rows[0]["force_error_mean_N"] > 2.0
