@@ -43,6 +43,10 @@ __all__ = [
     "OVERRIDES",
     "DEFAULT_DAMPING_IDS",
     "STATUS_OK",
+    "STATUS_UNKNOWN",
+    "STATUS_BAD_VALUE",
+    "STATUS_NOT_OWNER",
+    "STATUSES",
     "PROFILE_SELECT_BY_NAME",
     "build_settings_table",
     "SettingsWrite",
@@ -322,8 +326,23 @@ OVERRIDES = IdTable(
     ],
 )
 
-#: Status byte of a successful reply (§3.4). Error codes are configuration (server).
+#: Status byte of a successful reply (§3.4).
 STATUS_OK = 0x00
+#: Error statuses of the project's emulator server (project conventions, [UNKNOWN] on a
+#: real CLS2Sim, configurable in ``ServerConfig``): unknown command / sub-ID / bad length.
+STATUS_UNKNOWN = 0x02
+#: Bad axis mask, value outside its published range, or not allowed in this state.
+STATUS_BAD_VALUE = 0x04
+#: A write (0xCE, 0xCD, 0xCF, 0xD1) from a sender that does not own the axis: another
+#: sender controls it. Nothing changed; retry after the owner's watchdog has expired.
+STATUS_NOT_OWNER = 0x05
+#: The status table: value -> meaning.
+STATUSES: dict[int, str] = {
+    STATUS_OK: "ok",
+    STATUS_UNKNOWN: "unknown command, sub-ID or bad length",
+    STATUS_BAD_VALUE: "bad axis mask, value out of range, or not allowed now",
+    STATUS_NOT_OWNER: "another sender owns the axis (write refused, nothing changed)",
+}
 #: Profile control sub-command "select by name" (§3.9, bdx declaration).
 PROFILE_SELECT_BY_NAME = 0x01
 

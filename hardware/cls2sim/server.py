@@ -56,12 +56,13 @@ injected hand torque 0, autopilot off); the next request re-arms it.
 from __future__ import annotations
 
 import argparse
+import errno
 import heapq
 import itertools
 import logging
 import math
 import multiprocessing as mp
-import select
+import selectors
 import socket
 import struct
 import threading
@@ -71,7 +72,14 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
-from ..backend import Backend, Commands, Measurement
+from ..backend import (
+    DAMPING_SETTING_MAX,
+    DAMPING_SETTING_MIN,
+    FRICTION_SETTING_MAX,
+    Backend,
+    Commands,
+    Measurement,
+)
 from ..params import PROFILES, SpringProfile, get_profile
 from . import codec
 from .calibration import Calibration
@@ -106,6 +114,8 @@ __all__ = [
     "AXIS_STATE_INITIALISING",
     "AXIS_STATE_READY",
     "AXIS_STATE_FAULT",
+    "AXIS_STATE_WATCHDOG",
+    "rated_torque_Nm",
 ]
 
 log = logging.getLogger(__name__)
@@ -115,12 +125,50 @@ AXIS_STATE_OFF = 0
 AXIS_STATE_INITIALISING = 1
 AXIS_STATE_READY = 2
 AXIS_STATE_FAULT = 3
+#: The watchdog tripped (project convention): force offset and external forces were set
+#: to 0 and move-back on. Reported by 0xCD until the next owner writes a setting.
+AXIS_STATE_WATCHDOG = 4
 #: State commands of 0xCD (project convention, [UNKNOWN]).
 STATE_CMD_INITIALISE = 1
 STATE_CMD_STOP = 2
 STATE_CMD_FAULT_RESET = 3
+#: 0xCD command 0 reports the state and changes nothing (project convention); any
+#: sender may send it, it is a read.
+STATE_CMD_QUERY = 0
+
+#: Published ranges (vendor manual figures as far as the repo has them, else a project
+#: choice; see the module doc, "Range checks").
+SCALE_UNITS_MAX = 1000
+FRICTION_UNITS_MIN = 20
+FRICTION_UNITS_MAX = 0xFFFF
+DAMPING_VALUE_MIN = 1e-3
+DAMPING_VALUE_MAX = 1e3
+
+#: Default TCP output-buffer cap per client, bytes: a client that lets more replies pile
+#: up (it does not read) is disconnected.
+TCP_OUT_CAP = 64 * 1024
+
+_LOCAL = ("local", 0)  # the sender of handle() calls without one (tests, in-process use)
 
 BackendFactory = Callable[[SpringProfile, "int | None"], Backend]
+
+
+def rated_torque_Nm(backend: Any) -> float:
+    """Peak hinge torque of the unit behind ``backend``, N m: gear ratio x k_t x peak current.
+
+    A backend with a ``peak_torque_Nm`` attribute gives it; one with an emulator
+    configuration (``backend.config.lever`` / ``.pmsm``) is computed from it; any other
+    (test stand-ins) gets the default :class:`hardware.params.EmulatorConfig` figure.
+    """
+    v = getattr(backend, "peak_torque_Nm", None)
+    if isinstance(v, (int, float)) and math.isfinite(v) and v > 0:
+        return float(v)
+    cfg = getattr(backend, "config", None)
+    if cfg is None or not hasattr(cfg, "lever") or not hasattr(cfg, "pmsm"):
+        from ..params import EmulatorConfig
+
+        cfg = EmulatorConfig()
+    return float(cfg.lever.gear_ratio * cfg.pmsm.torque_constant_Nm_per_A * cfg.pmsm.i_peak_A)
 
 
 def emulator_factory(
@@ -180,18 +228,24 @@ class ServerConfig:
     external_reply_has_id:
         With message ids, whether 0xAF/0xAE replies start with the id (pyffb: no).
     message_id:
-        The "Message Identifier" option: every request starts with a uint32 id.
+        The "Message Identifier" option: every request starts with a uint32 id. On by
+        default (a reply can then be matched to its request); False is the vendor's
+        default framing. See the module doc for what a mismatched client receives.
     node_id:
         CAN node id reported in data and state records ([UNKNOWN], 4).
     error_unknown, error_bad_value:
-        Error status for unknown command/ID or bad length, and for a bad axis or value.
+        Error status for unknown command/ID or bad length, and for a bad axis or a value
+        out of its range.
+    error_not_owner:
+        Error status for a write from a sender that does not own the axis (0x05).
     absent_axis_policy:
         ``"ignore"``: act on the collective, ignore other known axis bits; ``"error"``:
         any bit but the collective's is status ``error_bad_value``.
     damping_ids:
         Setting IDs (Float) of damping numerator and denominator ([UNKNOWN]).
     watchdog_s:
-        Make the axis safe after this long without a well-formed request, s (0 = off).
+        Make the axis safe after this long without a well-formed request from the owner,
+        s (0 = off; ownership is then never released by time).
     temperature_C:
         Drive temperature reported by 0xCD.
     button_device_id, button_count:
@@ -209,6 +263,10 @@ class ServerConfig:
         Keep the last N request datagrams (0 = off) in :attr:`Cls2SimServer.requests`.
     seed:
         Random seed passed to the backend factory.
+    tcp_backlog:
+        TCP listen backlog (every pending connect is accepted in each pass).
+    tcp_out_cap:
+        TCP: bytes of unsent replies a client may accumulate before it is disconnected.
     calibration:
         Wire-unit calibration; None = :class:`Calibration` defaults for the backend's travel.
     """
@@ -222,10 +280,11 @@ class ServerConfig:
     external_allows_data_read: bool = True
     external_collective_active: bool = False
     external_reply_has_id: bool = False
-    message_id: bool = False
+    message_id: bool = True
     node_id: int = 4
     error_unknown: int = 0x02
     error_bad_value: int = 0x04
+    error_not_owner: int = codec.STATUS_NOT_OWNER
     absent_axis_policy: Literal["ignore", "error"] = "ignore"
     damping_ids: tuple[int, int] = DEFAULT_DAMPING_IDS
     watchdog_s: float = 0.5
@@ -239,6 +298,8 @@ class ServerConfig:
     record_requests: int = 0
     seed: int | None = None
     calibration: Calibration | None = None
+    tcp_backlog: int = 128
+    tcp_out_cap: int = TCP_OUT_CAP
 
     def __post_init__(self) -> None:
         if self.mode not in ("v2", "external"):
@@ -251,7 +312,12 @@ class ServerConfig:
             raise ValueError(f"port must be in 0..65535, got {self.port}")
         if self.watchdog_s < 0 or not math.isfinite(self.watchdog_s):
             raise ValueError(f"watchdog_s must be >= 0 s, got {self.watchdog_s}")
-        for name in ("error_unknown", "error_bad_value"):
+        if self.tcp_backlog < 1 or self.tcp_out_cap < 1024:
+            raise ValueError(
+                f"tcp_backlog must be >= 1 and tcp_out_cap >= 1024 bytes, got {self.tcp_backlog}, "
+                f"{self.tcp_out_cap}"
+            )
+        for name in ("error_unknown", "error_bad_value", "error_not_owner"):
             v = getattr(self, name)
             if not 1 <= v <= 0xFF:
                 raise ValueError(f"{name} must be a non-zero uint8, got {v}")
@@ -265,7 +331,10 @@ class ServerConfig:
         return [
             f"node id {self.node_id}",
             f"error status 0x{self.error_unknown:02X} = unknown command/ID or bad length, "
-            f"0x{self.error_bad_value:02X} = bad axis/value; error replies have no payload",
+            f"0x{self.error_bad_value:02X} = bad axis/value out of range, "
+            f"0x{self.error_not_owner:02X} = write from a sender that does not own the axis; "
+            "error replies have no payload",
+            "message ids " + ("on" if self.message_id else "off (vendor default framing)"),
             f"damping numerator/denominator setting IDs 0x{num:02X}/0x{den:02X} (Float)",
             f"absent-axis mask bits: {self.absent_axis_policy}; bits above 0x8000 rejected",
             "message-id replies: length counts the id; external replies "
@@ -276,7 +345,10 @@ class ServerConfig:
             "lock-step: one control period per 0x11 position read"
             if self.lockstep
             else "real time: absolute schedule at the control period",
-            f"watchdog {self.watchdog_s} s: force offset 0, hand torque 0, autopilot off",
+            "owner: the first sender of a successful write (UDP ip:port, TCP connection), "
+            "released when its watchdog trips or its TCP connection closes",
+            f"watchdog {self.watchdog_s} s on the owner's requests: force offset 0, external "
+            "forces 0, hand torque 0, move-back on, state 4; persistent settings kept",
             "external mode collective: "
             + ("active" if self.external_collective_active else "passive (force sets friction)"),
         ]
@@ -370,6 +442,11 @@ class Cls2SimServer:
         self._seq = itertools.count()
         self._backend: Backend | None = None
         self._profile = get_profile(self.config.profile)
+        # Ownership (module doc): the owner's requests alone feed the watchdog.
+        self._owner: Any = None
+        self._refused: set[Any] = set()  # senders whose refused write was logged
+        self._last_request = time.monotonic()
+        self._conn_seq = itertools.count(1)
         self._init_model_state()
         self._fast_path = True  # private switch: False sends everything the general way
         self._init_fast_path()
@@ -390,12 +467,12 @@ class Cls2SimServer:
         self._ap_enable = False
         self._ap_position = 0.0
         self._axis_state = AXIS_STATE_READY
+        self._offset_blocked = False  # axis stopped or in fault: no force offset applied
         self._hand_torque_Nm = 0.0
         self._buttons = bytes((self.config.button_count + 7) // 8)
         self._measurement: Measurement | None = None
         self._last_lockstep_id: int | None = None
         self._last_lockstep_reply: bytes | None = None
-        self._last_request = time.monotonic()
         self._safe = False
 
     def _build_backend(self, profile: SpringProfile, hinge_angle_rad: float | None) -> None:
@@ -412,6 +489,7 @@ class Cls2SimServer:
         self._backend, self._measurement, self._calibration = backend, m, cal
         self._profile = profile
         self._commands_validated = None  # the travel may have changed
+        self._peak_torque_Nm = rated_torque_Nm(backend)
 
     @property
     def backend(self) -> Backend:
@@ -433,6 +511,22 @@ class Cls2SimServer:
     def control_period_s(self) -> float:
         return self.backend.control_period_s
 
+    @property
+    def peak_torque_Nm(self) -> float:
+        """Rated peak hinge torque of the emulated unit, N m (the force-offset range)."""
+        _ = self.backend
+        return self._peak_torque_Nm
+
+    @property
+    def owner(self) -> Any:
+        """The sender that owns the axis (UDP ``(ip, port, ...)``, TCP ``("tcp", n)``), or None."""
+        with self._lock:
+            return self._owner
+
+    def _set_axis_state(self, state: int) -> None:
+        self._axis_state = state
+        self._offset_blocked = state in (AXIS_STATE_OFF, AXIS_STATE_FAULT)
+
     # ------------------------------------------------------------------ lifecycle
     @property
     def port(self) -> int:
@@ -451,30 +545,46 @@ class Cls2SimServer:
             raise RuntimeError("server already started")
         _ = self.backend
         tcp = self.config.transport == "tcp"
-        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM if tcp else socket.SOCK_DGRAM)
+        host, port = self.config.host, self.config.port
+        kind = socket.SOCK_STREAM if tcp else socket.SOCK_DGRAM
+        where = (
+            f"{self.config.transport.upper()} {host}:{port}"
+            if ":" not in host
+            else (f"{self.config.transport.upper()} [{host}]:{port}")
+        )
+        try:
+            family, _, _, _, sockaddr = socket.getaddrinfo(host, port, 0, kind, 0, socket.AI_PASSIVE)[0]
+        except OSError as e:
+            raise OSError(f"cannot bind {where}: {e}; --host must be an address of this machine") from e
+        sock = socket.socket(family, kind)
         if tcp:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
-            sock.bind((self.config.host, self.config.port))
+            sock.bind(sockaddr)
         except OSError as e:
             sock.close()
-            raise OSError(
-                f"cannot bind {self.config.transport.upper()} {self.config.host}:{self.config.port}: {e}; "
-                "use port 0 for an ephemeral port"
-            ) from e
+            if e.errno == errno.EADDRINUSE:
+                hint = "the port is in use; use port 0 for an ephemeral port"
+            elif family == socket.AF_INET6:
+                hint = "is IPv6 enabled on this machine (an ::1 loopback)?"
+            else:
+                hint = "--host must be an address of this machine"
+            raise OSError(f"cannot bind {where}: {e}; {hint}") from e
         if tcp:
-            sock.listen(4)
+            sock.listen(self.config.tcp_backlog)
+            sock.setblocking(False)
         else:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self._sock = sock
         self._stop.clear()
         self._last_request = time.monotonic()
         log.info(
-            "CLS2Sim emulator server on %s://%s:%d, mode %s, profile %s, period %.3g ms",
+            "CLS2Sim emulator server on %s://%s:%d, mode %s, message ids %s, profile %s, period %.3g ms",
             self.config.transport,
-            self.config.host,
+            f"[{self.config.host}]" if ":" in self.config.host else self.config.host,
             self.port,
             self.config.mode,
+            "on" if self.config.message_id else "off",
             self._profile.name,
             self.control_period_s * 1e3,
         )
@@ -535,7 +645,6 @@ class Cls2SimServer:
             raise ValueError(f"hand torque must be finite, got {torque_Nm}")
         with self._lock:
             self._hand_torque_Nm = float(torque_Nm)
-            self._safe = False
 
     def set_buttons(self, pressed: Sequence[int]) -> None:
         """Test hook: the pressed inputs of the 0x31 device (indices 0..button_count-1)."""
@@ -551,7 +660,7 @@ class Cls2SimServer:
     def inject_fault(self) -> None:
         """Test hook: put the axis in the fault state (0xCD fault reset clears it)."""
         with self._lock:
-            self._axis_state = AXIS_STATE_FAULT
+            self._set_axis_state(AXIS_STATE_FAULT)
 
     def step(self, n: int = 1) -> Measurement:
         """Advance the backend ``n`` control periods with the current commands."""
@@ -586,6 +695,7 @@ class Cls2SimServer:
                 "axis_state": self._axis_state,
                 "profile": self._profile.name,
                 "steps": self.counters["steps"],
+                "owner": self._owner,
             }
 
     # ------------------------------------------------------------------ stepping
@@ -599,14 +709,19 @@ class Cls2SimServer:
         nothing.
         """
         c = self._commands
-        if not self._ap_enable:
+        if not self._ap_enable and not self._offset_blocked:
             return c
         cal = self.calibration
         e = self._effective
-        if e is not None and e[0] is c and e[1] == self._ap_position and e[2] is cal:
+        key = (self._ap_enable, self._ap_position, self._offset_blocked)
+        if e is not None and e[0] is c and e[1] == key and e[2] is cal:
             return e[3]
-        eff = replace(c, trim_rad=cal.norm_to_angle(self._ap_position), move_back=True)
-        self._effective = (c, self._ap_position, cal, eff)
+        eff = c
+        if self._ap_enable:
+            eff = replace(eff, trim_rad=cal.norm_to_angle(self._ap_position), move_back=True)
+        if self._offset_blocked and eff.force_offset_Nm != 0.0:
+            eff = replace(eff, force_offset_Nm=0.0)  # a stopped or faulted axis applies none
+        self._effective = (c, key, cal, eff)
         return eff
 
     def _step_locked(self) -> None:
@@ -617,7 +732,7 @@ class Cls2SimServer:
             self._measurement = backend.exchange(self._effective_commands(), self._hand_torque_Nm)
         except Exception:  # the model must not take the server down; report a fault
             log.exception("backend exchange failed; axis set to fault state")
-            self._axis_state = AXIS_STATE_FAULT
+            self._set_axis_state(AXIS_STATE_FAULT)
             self.counters["backend_errors"] += 1
             return
         self.counters["steps"] += 1
@@ -652,87 +767,177 @@ class Cls2SimServer:
 
     def _check_watchdog(self, now: float) -> None:
         wd = self.config.watchdog_s
-        if wd <= 0 or self._safe or now - self._last_request < wd:
+        if wd <= 0 or self._owner is None or now - self._last_request < wd:
             return
-        self._make_safe("watchdog: no request for %.3g s" % (now - self._last_request))
+        self._make_safe(
+            f"watchdog: no request from the owner {_sender_text(self._owner)} "
+            f"for {now - self._last_request:.3g} s"
+        )
 
     def _make_safe(self, why: str) -> None:
-        self._settings[self._table.force_offset.id] = 0
-        self._commands = replace(self._commands, force_offset_Nm=0.0)
+        """Zero what needs a live host, turn move-back on, release the owner (one log line)."""
+        t = self._table
+        self._settings[t.force_offset.id] = 0
+        self._settings[t.move_back_enable.id] = 1
+        c = self._commands
+        new_c = replace(c, force_offset_Nm=0.0, move_back=True)
+        if self.config.mode == "external" and not self.config.external_collective_active:
+            # the external forces set the friction (passive collective): back to default
+            new_c = replace(new_c, friction_setting=_DEFAULT_COMMANDS.friction_setting)
+        if c is self._commands_validated:
+            self._commands_validated = new_c  # offset 0, move-back on: still valid
+        self._commands = new_c
         self._hand_torque_Nm = 0.0
-        self._ap_enable = False
-        self._settings[self._table.autopilot_enable.id] = 0
+        if self._axis_state == AXIS_STATE_READY:
+            self._set_axis_state(AXIS_STATE_WATCHDOG)
+        owner, self._owner = self._owner, None
         self._safe = True
         self.counters["watchdog_trips"] += 1
-        log.warning("%s; axis made safe (force offset 0, hand torque 0, autopilot off)", why)
+        log.warning(
+            "%s; axis made safe (force offset 0, external forces 0, move-back on, state %d); "
+            "trim, autopilot, profile, friction, damping and scale kept; owner %s released",
+            why, self._axis_state, _sender_text(owner),
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ socket loop
     def _serve_loop(self) -> None:
         sock = self._sock
         assert sock is not None
-        while not self._stop.is_set():
-            timeout = 0.02
-            if self._pending:
-                timeout = max(0.0, min(timeout, self._pending[0][0] - time.monotonic()))
-            try:
-                ready, _, _ = select.select([sock], [], [], timeout)
-            except (OSError, ValueError):
-                break
-            if ready:
+        sel = selectors.DefaultSelector()
+        sel.register(sock, selectors.EVENT_READ)
+        mono = time.monotonic
+        next_check = 0.0
+        try:
+            while not self._stop.is_set():
+                timeout = 0.02
+                if self._pending:
+                    timeout = max(0.0, min(timeout, self._pending[0][0] - mono()))
                 try:
-                    data, addr = sock.recvfrom(65535)
-                except OSError:
-                    continue
-                reply = self.handle(data)
-                if reply is not None:
-                    self._send(reply, self.config.reply_address or addr)
-            else:
-                with self._lock:
-                    self._check_watchdog(time.monotonic())
-            self._flush_pending()
+                    ready = sel.select(timeout)
+                except (OSError, ValueError):
+                    break
+                if ready:
+                    try:
+                        data, addr = sock.recvfrom(65535)
+                    except OSError:
+                        continue
+                    reply = self.handle(data, addr)
+                    if reply is not None:
+                        self._send(reply, self.config.reply_address or addr)
+                now = mono()
+                if now >= next_check:  # a stream of bystander reads must not hide a trip
+                    next_check = now + 0.005
+                    with self._lock:
+                        self._check_watchdog(now)
+                self._flush_pending()
+        finally:
+            sel.close()
 
     def _serve_tcp_loop(self) -> None:
-        """TCP: accept clients, reassemble frames, answer each with :meth:`handle`."""
+        """TCP: accept every pending client, reassemble frames, answer with :meth:`handle`.
+
+        Non-blocking throughout: replies go to a per-client output buffer flushed when the
+        socket is writable; a client whose unsent replies exceed ``tcp_out_cap`` bytes
+        (it does not read) is disconnected and logged, the others are not held up.
+        """
         lsock = self._sock
         assert lsock is not None
-        conns: dict[socket.socket, FrameReader] = {}
+        sel = selectors.DefaultSelector()
+        sel.register(lsock, selectors.EVENT_READ, None)
+        conns: dict[socket.socket, _TcpConn] = {}
+        cap = self.config.tcp_out_cap
+        mono = time.monotonic
+        next_check = 0.0
+
+        def drop(conn: _TcpConn, why: str | None) -> None:
+            try:
+                sel.unregister(conn.sock)
+            except (KeyError, ValueError):
+                pass
+            conns.pop(conn.sock, None)
+            conn.sock.close()
+            if why:
+                self.counters["tcp_dropped"] += 1
+                log.warning("TCP client %s disconnected: %s", _sender_text(conn.peer), why)
+            with self._lock:
+                if self._owner == conn.sender:  # the host is gone: do not wait for the watchdog
+                    self._make_safe(f"owner TCP connection {_sender_text(conn.peer)} closed")
+
+        def flush(conn: _TcpConn) -> bool:
+            if conn.out:
+                try:
+                    n = conn.sock.send(conn.out)
+                except (BlockingIOError, InterruptedError):
+                    n = 0
+                except OSError as e:
+                    self.counters["send_errors"] += 1
+                    drop(conn, f"send failed: {e}")
+                    return False
+                del conn.out[:n]
+            want = selectors.EVENT_READ | (selectors.EVENT_WRITE if conn.out else 0)
+            if want != conn.events:
+                conn.events = want
+                sel.modify(conn.sock, want, conn)
+            return True
+
         try:
             while not self._stop.is_set():
                 try:
-                    ready, _, _ = select.select([lsock, *conns], [], [], 0.02)
+                    events = sel.select(0.02)
                 except (OSError, ValueError):
                     break
-                if not ready:
-                    with self._lock:
-                        self._check_watchdog(time.monotonic())
-                for s in ready:
-                    if s is lsock:
-                        try:
-                            c, _ = lsock.accept()
-                        except OSError:
-                            continue
-                        c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                        conns[c] = FrameReader()
+                for key, mask in events:
+                    conn = key.data
+                    if conn is None:  # the listening socket: accept all pending connects
+                        while len(conns) < 4096:
+                            try:
+                                c, peer = lsock.accept()
+                            except (BlockingIOError, InterruptedError):
+                                break
+                            except OSError as e:
+                                log.debug("accept failed: %s", e)
+                                break
+                            c.setblocking(False)
+                            c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                            c.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 64 * 1024)
+                            conn = _TcpConn(c, peer, ("tcp", next(self._conn_seq)))
+                            conns[c] = conn
+                            sel.register(c, selectors.EVENT_READ, conn)
+                            self.counters["tcp_accepted"] += 1
+                        continue
+                    if conn.sock not in conns:
+                        continue  # dropped earlier in this pass
+                    if mask & selectors.EVENT_WRITE and not flush(conn):
+                        continue
+                    if not mask & selectors.EVENT_READ:
                         continue
                     try:
-                        chunk = s.recv(65536)
+                        chunk = conn.sock.recv(16384)  # bounded: one busy client, one slice
+                    except (BlockingIOError, InterruptedError):
+                        continue
                     except OSError:
                         chunk = b""
                     if not chunk:  # the client closed
-                        conns.pop(s).__init__()
-                        s.close()
+                        drop(conn, None)
                         continue
-                    for msg in conns[s].feed(chunk):
-                        reply = self.handle(msg)
+                    for msg in conn.reader.feed(chunk):
+                        reply = self.handle(msg, conn.sender)
                         if reply is not None and not self.faults.mute:
-                            try:
-                                s.sendall(frame(reply))
-                                self.counters["replies_sent"] += 1
-                            except OSError:
-                                self.counters["send_errors"] += 1
+                            conn.out += frame(reply)
+                            self.counters["replies_sent"] += 1
+                    if len(conn.out) > cap:
+                        drop(conn, f"more than {cap} bytes of replies unread")
+                        continue
+                    flush(conn)
+                now = mono()
+                if now >= next_check:
+                    next_check = now + 0.005
+                    with self._lock:
+                        self._check_watchdog(now)
         finally:
             for c in conns:
                 c.close()
+            sel.close()
 
     def _send(self, data: bytes, addr: tuple[str, int]) -> None:
         f = self.faults
@@ -774,21 +979,23 @@ class Cls2SimServer:
             log.debug("sendto %s failed: %s", addr, e)
 
     # ------------------------------------------------------------------ protocol
-    def handle(self, datagram: bytes) -> bytes | None:
-        """Answer one request datagram; None means no reply (dropped, counted).
+    def handle(self, datagram: bytes, sender: Any = _LOCAL) -> bytes | None:
+        """Answer one request datagram from ``sender``; None means no reply (dropped, counted).
 
-        This is the whole protocol logic, callable without sockets (tests do). The
-        requests a client sends every control period take :meth:`_handle_fast`; anything
-        it does not accept goes the general way (:meth:`_handle_general`).
+        This is the whole protocol logic, callable without sockets (tests do). ``sender``
+        identifies the client for the ownership rule (UDP: the source address; TCP: the
+        connection); calls without one all come from the same local sender. The requests
+        the owner sends every control period take :meth:`_handle_fast`; anything it does
+        not accept goes the general way (:meth:`_handle_general`).
         """
         self.counters["received"] += 1
         if self.config.record_requests:
             self.requests.append(bytes(datagram))
         if self._fast_path and len(datagram) in self._fast_lengths:
-            reply = self._handle_fast(datagram)
+            reply = self._handle_fast(datagram, sender)
             if reply is not None:
                 return reply
-        return self._handle_general(datagram)
+        return self._handle_general(datagram, sender)
 
     # -- fast path ------------------------------------------------------------------
     # A client sends three requests every control period: the force-offset write, the
@@ -825,8 +1032,8 @@ class Cls2SimServer:
         lengths = (self._read_len, self._write_i32_len) if handlers else ()
         self._fast_lengths = frozenset(n for n in lengths if n <= cfg.max_datagram)
 
-    def _handle_fast(self, datagram: bytes) -> bytes | None:
-        """The reply to a hot request, or None (nothing done) to use the general path."""
+    def _handle_fast(self, datagram: bytes, sender: Any) -> bytes | None:
+        """The owner's hot request answered, or None (nothing done): use the general path."""
         if self.config.message_id:
             msg_id, cmd, mask, sub = _REQ_HEAD_ID.unpack_from(datagram)
         else:
@@ -836,8 +1043,8 @@ class Cls2SimServer:
         if fn is None or mask != self._collective:
             return None
         with self._lock:
-            if self._backend is None or self._measurement is None:  # general path decides
-                return None
+            if self._backend is None or self._measurement is None or sender != self._owner:
+                return None  # the general path decides (and applies the ownership rule)
             reply = fn(self, datagram, msg_id)
             if reply is not None:
                 self._last_request = time.monotonic()
@@ -862,8 +1069,8 @@ class Cls2SimServer:
             return None
         value = _I32.unpack_from(datagram, self._write_i32_len - 4)[0]
         torque = self._calibration.units_to_torque(value)
-        if not math.isfinite(torque):
-            return None
+        if not -self._peak_torque_Nm <= torque <= self._peak_torque_Nm:
+            return None  # out of range (or not finite): the general path refuses it
         if not _identical(torque, c.force_offset_Nm):
             c = Commands(
                 friction_setting=c.friction_setting,
@@ -920,7 +1127,7 @@ class Cls2SimServer:
         return _DATA_F32_ID.pack(11, msg_id, codec.STATUS_OK, self._node_id, value)
 
     # -- general path ---------------------------------------------------------------
-    def _handle_general(self, datagram: bytes) -> bytes | None:
+    def _handle_general(self, datagram: bytes, sender: Any = _LOCAL) -> bytes | None:
         """Parse, validate and answer any datagram (the reference for the fast path)."""
         cfg = self.config
         head = 4 if cfg.message_id else 0
@@ -941,14 +1148,53 @@ class Cls2SimServer:
                 return None
             return self._error(cfg.error_unknown, msg_id, str(e))
         with self._lock:
+            owner = self._owner
+            is_write = not isinstance(req, DataRead) and not (
+                isinstance(req, StateControl) and req.command == STATE_CMD_QUERY
+            )
+            if is_write and owner is not None and sender != owner:
+                return self._refuse(req, sender, msg_id)
+            # No owner yet: reads are answered (and step lock-step: nobody's run to disturb)
+            # but arm nothing; the first successful write makes its sender the owner.
+            feed = owner is None or sender == owner
             try:
-                reply = self._dispatch(req)
+                reply = self._dispatch(req, feed)
             except _Reject as r:
+                if isinstance(req, ExternalControl) and cfg.mode == "external":
+                    self.counters["dropped_out_of_range"] += 1  # no status byte to send
+                    log.debug("dropped external control packet: %s", r)
+                    return None
                 return self._error(r.status, msg_id, str(r))
-            self._last_request = time.monotonic()
-            self._safe = False
+            if owner is None and is_write:
+                self._owner = owner = sender
+                self._refused.clear()
+                log.info("axis owned by %s (first write)", _sender_text(sender))
+            if sender == owner:
+                self._last_request = time.monotonic()
+                self._safe = False
+                if is_write and self._axis_state == AXIS_STATE_WATCHDOG:
+                    self._set_axis_state(AXIS_STATE_READY)
             self.counters["ok"] += 1
             return reply
+
+    def _refuse(self, req: codec.Request, sender: Any, msg_id: int | None) -> bytes | None:
+        """A write from a sender that does not own the axis: nothing changes; logged once."""
+        self.counters["refused_not_owner"] += 1
+        if sender not in self._refused:
+            if len(self._refused) >= 1024:
+                self._refused.clear()
+            self._refused.add(sender)
+            log.warning(
+                "write %s from %s refused: the axis is owned by %s (status 0x%02X; logged once "
+                "per sender)", type(req).__name__, _sender_text(sender), _sender_text(self._owner),
+                self.config.error_not_owner,
+            )  # fmt: skip
+        if isinstance(req, ExternalControl):
+            if self.config.mode != "external":  # refused as it is for the owner
+                return self._error(self.config.error_unknown, msg_id, "external control is off")
+            self.counters["dropped_not_owner"] += 1
+            return None  # external control has no status byte
+        return self._error(self.config.error_not_owner, msg_id, "not the owner")
 
     def _error(self, status: int, msg_id: int | None, why: str) -> bytes:
         self.counters[f"error_{status:02X}"] += 1
@@ -977,7 +1223,7 @@ class Cls2SimServer:
                 f"only 0x{self._collective:04X} is present",
             )
 
-    def _dispatch(self, req: codec.Request) -> bytes:
+    def _dispatch(self, req: codec.Request, feed: bool = True) -> bytes:
         cfg = self.config
         mid = req.msg_id
         if isinstance(req, ExternalControl):
@@ -991,7 +1237,7 @@ class Cls2SimServer:
             self._apply_setting(req.setting_id, req.value)
             return codec.pack_status_reply(msg_id=mid)
         if isinstance(req, DataRead):
-            return self._data_read(req)
+            return self._data_read(req, feed)
         if isinstance(req, OverrideControl):
             if req.mask == 0:
                 self._overrides.clear()  # "send 0x00 as axis to disable all overrides"
@@ -1014,19 +1260,21 @@ class Cls2SimServer:
         raise _Reject(cfg.error_unknown, f"unsupported request {req!r}")  # pragma: no cover
 
     def _state_command(self, command: int) -> None:
+        if command == STATE_CMD_QUERY:
+            return
         if command == STATE_CMD_INITIALISE:
             if self._axis_state == AXIS_STATE_FAULT:
                 raise _Reject(self.config.error_bad_value, "axis in fault: send fault reset first")
-            self._axis_state = AXIS_STATE_READY  # initialisation is instantaneous here
+            self._set_axis_state(AXIS_STATE_READY)  # initialisation is instantaneous here
         elif command == STATE_CMD_STOP:
-            self._axis_state = AXIS_STATE_OFF
+            self._set_axis_state(AXIS_STATE_OFF)
         elif command == STATE_CMD_FAULT_RESET:
             if self._axis_state == AXIS_STATE_FAULT:
-                self._axis_state = AXIS_STATE_OFF
+                self._set_axis_state(AXIS_STATE_OFF)
         else:
             raise _Reject(
                 self.config.error_bad_value,
-                f"state command {command} unknown; expected 1 init, 2 stop, 3 fault reset",
+                f"state command {command} unknown; expected 0 query, 1 init, 2 stop, 3 fault reset",
             )
 
     def _select_profile(self, profile: SpringProfile) -> None:
@@ -1078,19 +1326,43 @@ class Cls2SimServer:
             if need is not None and need not in self._overrides:
                 raise _Reject(bad, f"{spec.name} needs override 0x{need:02X} first (strict mode)")
 
+        def clamp(v: float, hi: float, what: str) -> float:
+            if v > hi:
+                log.info("%s=%r is inside the published range but above what the emulated unit "
+                         "realises; clamped to %s", spec.name, value, what)  # fmt: skip
+                return hi
+            return v
+
         if sid == t.trim_position.id:
             v = finite(value)
             if abs(v) > 1.0:
                 raise _Reject(bad, f"trim position must be in [-1, 1], got {v}")
             new_c = replace(c, trim_rad=cal.norm_to_angle(v))
         elif sid == t.force_scale.id:
-            new_c = replace(c, scale_percent=cal.scale_units_to_percent(value))
+            if not 0 <= value <= SCALE_UNITS_MAX:
+                raise _Reject(bad, f"force scale must be in 0..{SCALE_UNITS_MAX}, got {value}")
+            pct = clamp(cal.scale_units_to_percent(value), 100.0, "100 %")
+            new_c = replace(c, scale_percent=pct)
         elif sid == t.friction.id:
-            new_c = replace(c, friction_setting=cal.friction_units_to_setting(value))
+            if value != 0 and not FRICTION_UNITS_MIN <= value <= FRICTION_UNITS_MAX:
+                raise _Reject(
+                    bad, f"friction must be 0 or in {FRICTION_UNITS_MIN}..{FRICTION_UNITS_MAX}, got {value}"
+                )
+            setting = clamp(cal.friction_units_to_setting(value), FRICTION_SETTING_MAX, "the model's maximum")
+            new_c = replace(c, friction_setting=setting)
         elif sid == t.friction_engineering.id:
-            new_c = replace(c, friction_setting=cal.friction_Nm_to_setting(finite(value)))
+            v = finite(value)
+            hi = cal.units_to_torque(FRICTION_UNITS_MAX)
+            if not 0.0 <= v <= hi:
+                raise _Reject(bad, f"friction must be in [0, {hi:.6g}] N m, got {v}")
+            setting = clamp(cal.friction_Nm_to_setting(v), FRICTION_SETTING_MAX, "the model's maximum")
+            new_c = replace(c, friction_setting=setting)
         elif sid == t.force_offset.id:
-            new_c = replace(c, force_offset_Nm=cal.units_to_torque(value))
+            torque = cal.units_to_torque(value)
+            pk = self._peak_torque_Nm
+            if not -pk <= torque <= pk:
+                raise _Reject(bad, f"force offset {torque:.6g} N m outside the rated +-{pk:.6g} N m")
+            new_c = replace(c, force_offset_Nm=torque)
         elif sid == t.move_back_enable.id:
             new_c = replace(c, move_back=flag(value))
         elif sid == t.autopilot_enable.id:
@@ -1101,15 +1373,20 @@ class Cls2SimServer:
                 raise _Reject(bad, f"autopilot position must be in [-1, 1], got {ap_position}")
         elif sid in (t.damping_numerator.id, t.damping_denominator.id):
             v = finite(value)
-            if v <= 0:
-                raise _Reject(bad, f"{spec.name} must be > 0, got {v}")
+            if not DAMPING_VALUE_MIN <= v <= DAMPING_VALUE_MAX:
+                raise _Reject(
+                    bad, f"{spec.name} must be in [{DAMPING_VALUE_MIN}, {DAMPING_VALUE_MAX}], got {v}"
+                )
             damping = (v, damping[1]) if sid == t.damping_numerator.id else (damping[0], v)
-            candidate = replace(c, damping_numerator=damping[0], damping_denominator=damping[1])
-            try:
-                candidate.validate(self.backend.travel_rad)
-                new_c = candidate
-            except ValueError:
-                pass  # hold the last valid pair until the other half arrives
+            num, den = damping
+            ratio = num / den
+            if not DAMPING_SETTING_MIN <= ratio <= DAMPING_SETTING_MAX:
+                # both halves in range, their ratio not realisable: the nearest one is applied
+                r = min(DAMPING_SETTING_MAX, max(DAMPING_SETTING_MIN, ratio))
+                log.info("damping %r/%r = %.6g is outside the realisable [%g, %g]; %g applied",
+                         num, den, ratio, DAMPING_SETTING_MIN, DAMPING_SETTING_MAX, r)  # fmt: skip
+                num = r * den
+            new_c = replace(c, damping_numerator=num, damping_denominator=den)
         elif sid in (t.profile_mode.id, t.vibration_active.id):
             flag(value)
         elif isinstance(value, float):
@@ -1128,7 +1405,7 @@ class Cls2SimServer:
         self._ap_enable, self._ap_position = ap_enable, ap_position
 
     # -- data ---------------------------------------------------------------------
-    def _data_read(self, req: DataRead) -> bytes:
+    def _data_read(self, req: DataRead, feed: bool = True) -> bytes:
         cfg = self.config
         if req.data_id not in DATA:
             raise _Reject(cfg.error_unknown, f"unknown data ID 0x{req.data_id:X}")
@@ -1139,7 +1416,8 @@ class Cls2SimServer:
             rec = ButtonsRecord(cfg.button_device_id, cfg.button_count, self._buttons)
             return codec.pack_data_reply(req.data_id, [rec], msg_id=req.msg_id)
         self._check_mask(req.mask)
-        if spec.name == "position" and cfg.lockstep:
+        lockstep = spec.name == "position" and cfg.lockstep and feed  # bystanders do not step
+        if lockstep:
             if cfg.message_id and req.msg_id == self._last_lockstep_id and self._last_lockstep_reply:
                 self.counters["lockstep_repeats"] += 1
                 return self._last_lockstep_reply
@@ -1159,7 +1437,7 @@ class Cls2SimServer:
             ),
         }[spec.name]()
         reply = codec.pack_data_reply(req.data_id, [(cfg.node_id, value)], msg_id=req.msg_id)
-        if spec.name == "position" and cfg.lockstep:
+        if lockstep:
             self._last_lockstep_id, self._last_lockstep_reply = req.msg_id, reply
         return reply
 
@@ -1171,6 +1449,11 @@ class Cls2SimServer:
         # puts pilot and co-pilot at 6 and 7; both seats' forces add.
         force_units = req.forces[3] if not req.dual else req.forces[6] + req.forces[7]
         torque = cal.units_to_torque(force_units)
+        if abs(torque) > self._peak_torque_Nm:
+            raise _Reject(
+                cfg.error_bad_value,
+                f"external force {torque:.6g} N m outside the rated +-{self._peak_torque_Nm:.6g} N m",
+            )
         if cfg.external_collective_active:
             self._commands = replace(self._commands, force_offset_Nm=torque)
         else:
@@ -1192,6 +1475,25 @@ class Cls2SimServer:
         if cfg.message_id and cfg.external_reply_has_id and req.msg_id is not None:
             body = req.msg_id.to_bytes(4, "little") + body
         return body
+
+
+@dataclass(eq=False)
+class _TcpConn:
+    """One TCP client: its socket, peer address, sender key and buffers."""
+
+    sock: socket.socket
+    peer: Any
+    sender: tuple[str, int]
+    reader: FrameReader = field(default_factory=FrameReader)
+    out: bytearray = field(default_factory=bytearray)
+    events: int = selectors.EVENT_READ
+
+
+def _sender_text(sender: Any) -> str:
+    if isinstance(sender, tuple) and len(sender) >= 2 and isinstance(sender[0], str):
+        host, port = sender[0], sender[1]
+        return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+    return repr(sender)
 
 
 def _sat32(x: float) -> int:
@@ -1311,6 +1613,32 @@ def run_server_process(
 # --------------------------------------------------------------------------------------
 
 
+_SERVE_EPILOG = """\
+safety rules:
+  ownership  the first sender of a successful write (UDP: ip and port, TCP: the connection)
+             owns the axis. Writes from anyone else get status 0x05 and change nothing
+             (logged once per sender); their reads are answered but neither feed the
+             watchdog nor step lock-step. Ownership ends when the owner's watchdog trips
+             or its TCP connection closes; the next writer then owns the axis.
+  watchdog   fed by the owner's requests only (reads and writes). After --watchdog s
+             without one: force offset and external forces 0, move-back on, 0xCD state 4
+             (until the next owner write), one log line. Trim, autopilot, profile,
+             friction, damping and scale keep their values. Stopped (0xCD 2) or faulted
+             axes apply no force offset at all.
+  ranges     force offset within the rated peak torque (gear ratio x k_t x peak current,
+             200 N m for the default unit); scale 0..1000 (above 100 %% clamped); friction
+             0x25 0 or 20..65535 units, 0x26 0..65.535 N m (above the model's 100 setting
+             units clamped); damping numerator and denominator 0.001..1000 each (ratio
+             clamped to 0.01..1); trim and autopilot position -1..1; flags 0/1. Out of
+             range: status 0x04, nothing changed.
+  statuses   0x00 ok, 0x02 unknown command/ID or bad length, 0x04 bad axis or value out
+             of range, 0x05 not the owner. 0xCD command 0 queries the state (a read).
+  message ids on by default (--no-message-id for the vendor framing). A client without
+             ids gets 7-byte replies '05 00 <its own command word> 02'; a client with ids
+             talking to --no-message-id gets 3-byte replies '01 00 02'.
+"""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``serve [--host 127.0.0.1] [--port 15090] [--profile fly-by-wire] [--lockstep]
     [--cls-set PATH=VALUE ...]``.
@@ -1326,7 +1654,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         args_in = args_in[1:]
     p = argparse.ArgumentParser(
         prog="cls-env serve",
-        description="Emulated collective CLS answering the CLS2Sim remote-control protocol over UDP.",
+        description="Emulated collective CLS answering the CLS2Sim remote-control protocol over UDP "
+        "(or TCP), on 127.0.0.1 by default (--host ::1 for IPv6 loopback).",
+        epilog=_SERVE_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--host", default=ServerConfig.host, help="bind address (default %(default)s)")
     p.add_argument(
@@ -1349,9 +1680,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         choices=["udp", "tcp"],
         help="udp (default) or tcp with a uint16 length frame per message (project convention)",
     )
-    p.add_argument("--message-id", action="store_true", help="requests carry a uint32 message id")
+    ids = p.add_mutually_exclusive_group()
+    ids.add_argument(
+        "--no-message-id",
+        dest="message_id",
+        action="store_false",
+        help="the vendor's default framing: no uint32 message id (ids are on by default)",
+    )
+    ids.add_argument(
+        "--message-id",
+        dest="message_id",
+        action="store_true",
+        help="requests carry a uint32 message id (default)",
+    )
+    p.set_defaults(message_id=ServerConfig.message_id)
     p.add_argument(
-        "--watchdog", type=float, default=ServerConfig.watchdog_s, help="watchdog time, s (0 = off)"
+        "--watchdog",
+        type=float,
+        default=ServerConfig.watchdog_s,
+        help="watchdog time on the owner's requests, s (0 = off; default %(default)s)",
     )
     p.add_argument("--log-level", default="INFO", help="logging level (default %(default)s)")
     p.add_argument(

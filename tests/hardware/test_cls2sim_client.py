@@ -25,7 +25,7 @@ LOOPBACK = "127.0.0.1"
 @pytest.fixture
 def server():
     srv = Cls2SimServer(
-        ServerConfig(port=0, lockstep=True, record_requests=64, watchdog_s=0),
+        ServerConfig(port=0, lockstep=True, record_requests=64, watchdog_s=0, message_id=False),
         backend_factory=linear_lever_factory,
     )
     srv.start()

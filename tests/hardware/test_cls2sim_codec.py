@@ -58,6 +58,7 @@ class FixedBackend:
 
 def make_server(**kw) -> tuple[Cls2SimServer, FixedBackend]:
     be = FixedBackend()
+    kw.setdefault("message_id", False)  # the §8 vectors use the vendor's default framing
     srv = Cls2SimServer(ServerConfig(port=0, **kw), backend_factory=lambda p, s: be)
     _ = srv.backend
     return srv, be

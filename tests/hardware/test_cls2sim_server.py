@@ -44,6 +44,7 @@ E04 = b"\x01\x00\x04"
 def lever_server(**kw) -> Cls2SimServer:
     kw.setdefault("port", 0)
     kw.setdefault("lockstep", True)
+    kw.setdefault("message_id", False)  # these tests speak the vendor's default framing
     srv = Cls2SimServer(ServerConfig(**kw), backend_factory=linear_lever_factory)
     _ = srv.backend
     return srv
@@ -95,14 +96,17 @@ def test_settings_reach_the_backend_commands_in_hinge_units():
     [
         (write(8, "trim_position", 1.5), "trim beyond the travel"),
         (write(8, "trim_position", math.nan), "NaN trim"),
-        (write(8, "force_scale", 101), "scale above 100 %"),
-        (write(8, "friction", 60000), "friction above 100 setting units"),
+        (write(8, "force_scale", 1001), "scale above the published 1000"),
+        (write(8, "friction", 19), "friction below the published 20 units (and not 0)"),
+        (write(8, "force_offset", 300_000), "force offset of 300 N m beyond the rated torque"),
+        (write(8, "force_offset", -(2**31)), "force offset of -2.1e6 N m"),
         (write(8, "friction_engineering", -1.0), "negative friction"),
         (write(8, "move_back_enable", 2), "move-back not 0/1"),
         (write(8, "autopilot_enable", 7), "AP enable not 0/1"),
         (write(8, "autopilot_position", -1.01), "AP position beyond the travel"),
         (write(8, "damping_numerator", 0.0), "zero damping numerator"),
         (write(8, "damping_denominator", -3.0), "negative damping denominator"),
+        (write(8, "damping_numerator", 1e9), "damping numerator beyond 1000"),
         (write(1, "trim_position", 0.1), "mask without the collective"),
         (write(0, "trim_position", 0.1), "empty mask"),
         (write(0x10008, "trim_position", 0.1), "unknown high mask bit"),
@@ -135,11 +139,12 @@ def test_unknown_or_unsupported_requests_are_0x02_and_change_nothing(req, why):
     assert srv.snapshot() == before
 
 
-def test_damping_pair_applies_only_as_a_valid_ratio():
+def test_damping_pair_outside_the_realisable_ratio_is_clamped():
     srv = lever_server()
-    # 1/10 -> 50/100: the numerator alone would give 50/10 = 5 (invalid): held back
+    # 1/10 -> 50/100: the numerator alone gives 50/10 = 5, beyond the model's 0.01..1:
+    # applied as the nearest realisable ratio (1.0) until the denominator arrives
     assert srv.handle(write(8, "damping_numerator", 50.0)) == OK
-    assert srv.commands.damping_setting == pytest.approx(0.1)
+    assert srv.commands.damping_setting == pytest.approx(1.0)
     assert srv.handle(write(8, "damping_denominator", 100.0)) == OK
     assert (srv.commands.damping_numerator, srv.commands.damping_denominator) == (50.0, 100.0)
 
@@ -324,7 +329,7 @@ def _bad_datagrams(rng: random.Random, n: int) -> list[bytes]:
     refused = [
         write(8, "trim_position", 3.0),
         write(8, "trim_position", math.inf),
-        write(8, "force_scale", 500),
+        write(8, "force_scale", 5000),
         write(2, "force_offset", 5),
         codec.pack_data_read(0x4, 0x11),
         codec.pack_data_read(8, 0x55),
@@ -381,7 +386,8 @@ def test_flood_of_10000_bad_datagrams_leaves_a_good_client_served_and_state_unch
     assert snap["commands"].force_offset_Nm == pytest.approx(0.7)
     assert snap["overrides"] == {1, 2, 3, 5}
     assert srv.backend.steps - steps0 == n_good == 200
-    refused = sum(srv.counters[k] for k in ("error_02", "error_04", "dropped_malformed"))
+    # the attacker's well-formed writes are refused as not the owner's (0x05)
+    refused = sum(srv.counters[k] for k in ("error_02", "error_04", "error_05", "dropped_malformed"))
     assert refused == 10_000
     assert client.stats.dropped_foreign == 0 and client.stats.lost == 0
 
@@ -430,7 +436,8 @@ def test_run_server_process_serves_a_client_and_stops():
     proc = run_server_process(ServerConfig(port=0, lockstep=True), backend_factory=linear_lever_factory)
     port, stop = proc
     try:
-        c = Cls2SimBackend(LOOPBACK, port, damping_ids=DEFAULT_DAMPING_IDS, timeout_s=0.5)
+        # message ids: the server's default
+        c = Cls2SimBackend(LOOPBACK, port, damping_ids=DEFAULT_DAMPING_IDS, timeout_s=0.5, message_id=True)
         c.reset()
         ms = [c.exchange(Commands(force_offset_Nm=2.0)) for _ in range(200)]
         c.close()
@@ -457,7 +464,7 @@ def test_main_serves_on_the_command_line():
             if m := re.search(r"udp://127\.0\.0\.1:(\d+)", line):
                 port = int(m.group(1))
         assert port is not None, "server did not log its address"
-        c = Cls2SimBackend(LOOPBACK, port, timeout_s=0.5)
+        c = Cls2SimBackend(LOOPBACK, port, timeout_s=0.5, message_id=True)  # serve's default
         m0 = c.reset()
         m1 = c.exchange(Commands())
         c.close()
@@ -485,7 +492,9 @@ def test_udp_lockstep_reproduces_the_in_process_emulator(emulator_available):
     from hardware.params import EmulatorConfig
 
     with Cls2SimServer(ServerConfig(port=0, lockstep=True, seed=11)) as srv:
-        c = Cls2SimBackend(LOOPBACK, srv.port, damping_ids=DEFAULT_DAMPING_IDS, timeout_s=0.5)
+        c = Cls2SimBackend(
+            LOOPBACK, srv.port, damping_ids=DEFAULT_DAMPING_IDS, timeout_s=0.5, message_id=True
+        )
         c.reset()
         ref = EmulatorBackend(EmulatorConfig(), rng=np.random.default_rng(11))
         ref.reset(seed=11)
@@ -506,7 +515,7 @@ def test_udp_lockstep_reproduces_the_in_process_emulator(emulator_available):
 
 def test_autopilot_position_drives_the_emulated_lever_there(emulator_available):
     """§8 vector 7: after AP enable + AP position -0.5, reads of 0x11 converge to -0.5."""
-    srv = Cls2SimServer(ServerConfig(port=0, lockstep=True))
+    srv = Cls2SimServer(ServerConfig(port=0, lockstep=True, message_id=False))
     assert srv.handle(write(8, "autopilot_enable", 1)) == OK
     assert srv.handle(write(8, "autopilot_position", -0.5)) == OK
     # damping setting 1/30 = 0.033: damping ratio 1.7, 2 % settling ~9 s (PARAMETERS §1)

@@ -30,6 +30,7 @@ def pair(**kw) -> tuple[Cls2SimServer, Cls2SimServer]:
     kw.setdefault("port", 0)
     kw.setdefault("lockstep", True)
     kw.setdefault("watchdog_s", 0.0)
+    kw.setdefault("message_id", False)  # the server default is on; both framings are tested
     out = []
     for fast in (True, False):
         srv = Cls2SimServer(ServerConfig(**kw), backend_factory=linear_lever_factory)
@@ -191,7 +192,8 @@ def test_a_force_offset_that_overflows_the_calibration_is_refused_the_same_way()
     t = fast._table
     seq = hot(t, 1, offset=0) + hot(t, 2, offset=INT32_MAX) + hot(t, 3, offset=1)
     same(fast, general, seq)
-    assert fast.counters["error_04"] == 1
+    # INT32_MAX units are not a finite torque; 1 unit (1e300 N m) is beyond the rated one
+    assert fast.counters["error_04"] == 2
     assert not math.isfinite(INT32_MAX * 1e300)
 
 

@@ -108,7 +108,9 @@ def test_the_factory_applies_overrides_on_top_of_the_selected_profile():
 
 def test_a_server_with_overrides_logs_them_and_keeps_them_across_profile_selects(caplog):
     overrides = {"faults.latency_ms": 3, "lever.frp_radius_m": 0.1}
-    srv = Cls2SimServer(ServerConfig(port=0, lockstep=True), backend_factory=EmulatorFactory(overrides))
+    srv = Cls2SimServer(
+        ServerConfig(port=0, lockstep=True, message_id=False), backend_factory=EmulatorFactory(overrides)
+    )
     with caplog.at_level(logging.INFO, logger=server_mod.__name__):
         srv.start()
     try:
