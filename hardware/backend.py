@@ -123,6 +123,23 @@ class Measurement:
     the grip force is then the hinge force plus the injected force. ``fresh`` is False
     when the exchange of this period failed: the values are then the last good ones and
     must not be used as new data.
+
+    Link counters of the exchange that produced this measurement (0 on backends without a
+    link, e.g. the emulator; the CLS2Sim client fills them, see
+    :mod:`hardware.cls2sim.client`, "Counters"), meant to be summed over an agent step:
+
+    ``stale_replies``
+        datagrams received in this exchange and not used as an answer (duplicates, late or
+        foreign replies) plus replies used but not provably their request's answer;
+    ``lost_requests``
+        requests of this exchange that got no reply within the reply window;
+    ``retries``
+        requests re-sent within the window;
+    ``alarms``
+        events the host should surface: a watchdog trip or fault reported by the axis, a
+        host pause long enough for the CLS's watchdog, a write refused because another
+        sender owns the axis (the backend keeps the message, e.g.
+        ``Cls2SimBackend.last_alarm``).
     """
 
     time_s: float
@@ -132,6 +149,10 @@ class Measurement:
     accel_frp_mps2: float = math.nan
     injected_torque_Nm: float = 0.0
     fresh: bool = True
+    stale_replies: int = 0
+    lost_requests: int = 0
+    retries: int = 0
+    alarms: int = 0
 
 
 @dataclass(frozen=True, slots=True)

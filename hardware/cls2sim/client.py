@@ -6,39 +6,100 @@ remote-control protocol v2, ``shared/design/CLS2SIM_PROTOCOL.md``) or of the pro
 
 One control period (:meth:`Cls2SimBackend.exchange`)
 ------------------------------------------------------
-1. write the settings whose wire value changed since the last acknowledged write
-   (trim 0x90, scale 0x20, friction 0x26 or 0x25, move-back 0x40, damping pair if
-   configured), and the force offset 0xD0 **every** period, because it carries the
-   injected hand torque: offset sent = ``commands.force_offset_Nm + hand_torque_Nm``;
+1. on a re-assert period (below): the axis-state query (0xCD), the overrides, autopilot
+   off and **all** settings; otherwise the settings whose wire value changed since the
+   last acknowledged write (trim 0x90, scale 0x20, friction 0x26 or 0x25, move-back 0x40,
+   damping pair if configured); and the force offset 0xD0 **every** period, because it
+   carries the injected hand torque: offset sent = ``commands.force_offset_Nm +
+   hand_torque_Nm`` (checked against ``rated_torque_Nm`` first: out of range is a
+   ValueError naming the field and the range, and nothing is sent);
 2. read the applied force (0xD0 / 0x21 normalised, or 0x20 internal units);
 3. read the position (0xD0 / 0x11) **last**: the project server's lock-step mode
    advances one control period on that read.
 
 All replies of a period must arrive within ``timeout_s`` of its start (default: one
-control period). Otherwise the period is lost: the measurement is the last good one with
-``fresh=False`` (never reused as fresh) and the remaining requests of the period are not
-sent. A request is re-sent up to ``max_retries`` times within that window. After
-``link_loss_s`` of consecutive lost periods, :class:`~hardware.backend.LinkLostError`
-is raised, after a best-effort attempt to leave the axis safe (force offset 0,
-autopilot off).
+control period). Otherwise the period is *lost*: the measurement is the last good one
+with ``fresh=False`` (never reused as fresh) and the remaining requests of the period are
+not sent. A value is marked fresh only if it is provably the answer to its own request
+(below).
+
+Link health is counted in periods, not wall time: after ``link_loss_periods``
+(default 200, 0.2 s at 1 kHz) **consecutive** lost periods,
+:class:`~hardware.backend.LinkLostError` is raised. Time the host spends between
+exchanges does not count (an agent that trains between steps is not a link loss).
 
 Reply matching
 --------------
-With ``message_id=True`` (CLS2Sim's "Message Identifier" option), each request carries a
-uint32 id (a retry re-uses its id) and only the reply with that id is accepted; replies
-with the id of an earlier request are dropped as stale (and counted late if that request
-had timed out), anything else is foreign. Without message ids, UDP replies carry no
-identity: the client drains the socket before each request and matches replies to
-requests in order (the oldest unanswered request first), expiring unanswered requests
-after ``late_window_s``. That copes with loss and uniform delay; a reordered reply or
-a duplicate that arrives after the next request was sent cannot be recognised. **Use
-message ids when the network can reorder or duplicate datagrams.**
+**With message ids** (``message_id=True``, the default; CLS2Sim's "Message Identifier"
+option), each request carries a new uint32 id (a retry re-uses its id) and only the reply
+with that id is accepted; replies with the id of an earlier request are dropped as stale
+(and counted late if that request had timed out), anything else is foreign. Requests of
+a period are pipelined and re-sent up to ``max_retries`` times within the window.
 
-Counters (:attr:`Cls2SimBackend.stats`, reset by :meth:`~Cls2SimBackend.reset`):
+**Without message ids** (``message_id=False``) a UDP reply carries no identity, and the
+force (0x21) and position (0x11) replies have the same shape, so the client implements
+this rule:
+
+* one request outstanding at a time; the socket is drained before each request;
+* no retries (``max_retries`` applies with message ids only): a re-sent read makes a
+  second answer that would be taken for the next read;
+* a data reply is *provable* only if (a) no request went unanswered, (b) no data
+  datagram arrived unasked or of the wrong shape, and (c) no accepted data reply had the
+  same bytes, within the last ``late_window_s``. Otherwise a copy of an earlier reply may
+  still be in flight or may be this one: the reply completes the period (the link is
+  alive) but the period is not fresh and the suspicious event restarts the window.
+
+It assumes that no copy of a reply arrives more than ``late_window_s`` after its request
+(default ``max(0.01, 10 timeout_s)``); a reply later than that can still be
+misattributed. A lever at rest that reads bit-identical values reads stale in this mode.
+Over TCP (ordered, no loss or duplicates) replies are matched in order instead. **Use
+message ids.** A client and a server that disagree about the option fail at
+:meth:`~Cls2SimBackend.reset` with :class:`MessageIdMismatchError` saying which side to
+change (``message_id=`` here, ``--no-message-id`` on ``cls-env serve``).
+
+Re-assert and the CLS's watchdog
+--------------------------------
+Every ``reassert_periods`` periods (default 1000, 1 s at 1 kHz) and in the first period
+after a host pause of ``pause_reassert_s`` or more (default 0.1 s), the period re-sends
+the overrides, autopilot off and the full settings, so that a setting changed by someone
+else (or reset by the CLS's watchdog) is corrected within the interval. The protocol has
+no settings read, so the settings cannot be read back; what can be checked is checked:
+
+* the axis state, by the 0xCD query (command :data:`STATE_QUERY`, a project-server
+  convention) sent first in each re-assert period; :func:`axis_state_alarm` says which
+  states are an alarm (watchdog trip 4, fault 3, off 0). A server that refuses the query
+  is not asked again;
+* a write refused with status :data:`~hardware.cls2sim.codec.STATUS_NOT_OWNER`
+  (another sender owns the axis): the period is lost (its commands did not apply) and an
+  alarm;
+* a host pause of at least ``server_watchdog_s`` (default 0.5 s, the project server's
+  watchdog; [UNKNOWN] on a real CLS2Sim): an alarm (the CLS has probably zeroed the force
+  offset), then re-assert.
+
+Each alarm increments ``Measurement.alarms`` of that exchange and ``stats.alarms``; the
+last message is :attr:`Cls2SimBackend.last_alarm`. The client carries on.
+
+Fail to zero force
+------------------
+On link loss, on any exception out of an exchange other than a ValueError for invalid
+commands (which sends nothing), on KeyboardInterrupt, on :meth:`~Cls2SimBackend.close`
+and at process exit (``atexit``) the client sends force offset 0 and autopilot off: best
+effort, at most ``safe_timeout_s`` per datagram, never raising.
+
+Counters
+--------
+Per exchange, on the returned :class:`~hardware.backend.Measurement` (sum them over an
+agent step): ``stale_replies`` (datagrams dropped as stale, late, duplicate or foreign
+in this exchange, plus replies used but not provable), ``lost_requests``, ``retries``,
+``alarms``; ``fresh`` is False for a lost or unprovable period.
+
+Cumulative, :attr:`Cls2SimBackend.stats` (reset by :meth:`~Cls2SimBackend.reset`):
 ``sent``, ``received``, ``lost`` (requests without reply in time), ``late`` (replies
 that came after their request had timed out), ``dropped_stale`` (replies to earlier
 requests, duplicates), ``dropped_foreign`` (other senders, unparseable, unexpected
-shape or id), ``retries``, ``stale_periods``, ``exchanges``.
+shape or id), ``untrusted`` (replies used but not provable, no ids), ``retries``,
+``stale_periods`` (periods not fresh), ``lost_periods`` (periods without a complete
+reply), ``exchanges``, ``late_starts``, ``reasserts``, ``alarms``, ``not_owner``.
 
 [UNKNOWN] items are never sent unless configured: damping is written only with
 ``damping_ids`` given (the project server's IDs are
@@ -49,25 +110,36 @@ shape or id), ``retries``, ``stale_periods``, ``exchanges``.
 
 from __future__ import annotations
 
+import atexit
 import ipaddress
 import logging
 import math
 import socket
 import struct
 import time
+import weakref
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 from ..backend import BackendError, Commands, LinkLostError, Measurement
-from ..params import SpringProfile
+from ..params import EmulatorConfig, SpringProfile
 from . import codec
 from .calibration import Calibration, travel_rad_for_profile
-from .codec import AXES, DATA, OVERRIDES, STATUS_OK, Cls2SimParseError
+from .codec import AXES, COMMANDS, DATA, OVERRIDES, STATUS_OK, Cls2SimParseError
 from .framing import FrameReader, frame
 
-__all__ = ["Cls2SimBackend", "LinkStats", "DEFAULT_PORT", "DEFAULT_OVERRIDES"]
+__all__ = [
+    "Cls2SimBackend",
+    "LinkStats",
+    "MessageIdMismatchError",
+    "DEFAULT_PORT",
+    "DEFAULT_OVERRIDES",
+    "DEFAULT_RATED_TORQUE_NM",
+    "STATE_QUERY",
+    "axis_state_alarm",
+]
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +149,43 @@ DEFAULT_PORT = 15090
 #: scale and trim (the client owns them), autopilot enable (kept off), vibration
 #: (the cn bridge sends it before writing force offsets).
 DEFAULT_OVERRIDES: tuple[str, ...] = ("force_scale", "trim_position", "autopilot_enable", "vibration")
+
+
+def _default_rated_torque_Nm() -> float:
+    c = EmulatorConfig()
+    return float(c.lever.gear_ratio * c.pmsm.torque_constant_Nm_per_A * c.pmsm.i_peak_A)
+
+
+#: Default rated hinge torque, N m: gear ratio x k_t x peak current of the default
+#: :class:`hardware.params.EmulatorConfig` (~200 N m). Give a real unit's figure.
+DEFAULT_RATED_TORQUE_NM = _default_rated_torque_Nm()
+#: 0xCD command that reports the axis state and changes nothing (project-server
+#: convention, [UNKNOWN] on a real CLS2Sim; a server refusing it is not asked again).
+STATE_QUERY = 0
+#: Status of a write refused because another sender owns the axis (project server).
+STATUS_NOT_OWNER = 0x05
+
+_STATUS_REPLY_LEN = 3  # length u16 + status, no message id
+
+
+def axis_state_alarm(state: int) -> str | None:
+    """The alarm an axis state of the 0xCD reply stands for, or None if it is normal.
+
+    Project-server convention ([UNKNOWN] on a real CLS2Sim): 0 off, 1 initialising,
+    2 ready, 3 fault, 4 watchdog tripped (force offset zeroed; cleared by the next write).
+    Adapt here if the server's states change.
+    """
+    if state in (1, 2):
+        return None
+    return {
+        0: "axis is off (state 0)",
+        3: "axis in fault (state 3)",
+        4: "the CLS's watchdog tripped (state 4): force offset was zeroed; settings re-asserted",
+    }.get(state, f"axis in unknown state {state}")
+
+
+class MessageIdMismatchError(BackendError):
+    """Client and server disagree about the Message Identifier option (raised at reset)."""
 
 
 @dataclass
@@ -89,10 +198,15 @@ class LinkStats:
     late: int = 0
     dropped_stale: int = 0
     dropped_foreign: int = 0
+    untrusted: int = 0
     retries: int = 0
     stale_periods: int = 0
+    lost_periods: int = 0
     exchanges: int = 0
     late_starts: int = 0
+    reasserts: int = 0
+    alarms: int = 0
+    not_owner: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -112,6 +226,32 @@ class _Timeout(Exception):
     pass
 
 
+class _Refused(Exception):
+    """A write refused because another sender owns the axis."""
+
+
+@dataclass
+class _Req:
+    """One request of a period: its payload (from a key), reply parser and reply handler."""
+
+    build: Callable[[int | None], bytes]
+    parse: Callable[[bytes], Any]
+    done: Callable[[Any], Any]
+
+
+# Backends whose socket is open, made safe at process exit.
+_OPEN: weakref.WeakSet[Cls2SimBackend] = weakref.WeakSet()
+
+
+@atexit.register
+def _safe_at_exit() -> None:
+    for be in list(_OPEN):
+        try:
+            be.close()
+        except BaseException:  # never raise from interpreter shutdown
+            pass
+
+
 class Cls2SimBackend:
     """Backend over the CLS2Sim remote-control protocol v2, UDP.
 
@@ -122,8 +262,12 @@ class Cls2SimBackend:
     timeout_s:
         Reply window of one control period, s: every reply of an exchange must arrive
         within this time of the exchange's start. Default ``control_period_s``.
+    link_loss_periods:
+        Raise :class:`LinkLostError` after this many consecutive lost periods (default
+        200). Periods, not wall time: time outside exchanges does not count.
     link_loss_s:
-        Raise :class:`LinkLostError` after this long of consecutive lost periods, s.
+        Alternative spelling: ``round(link_loss_s / control_period_s)`` periods (used only
+        if ``link_loss_periods`` is None).
     calibration:
         Wire ↔ hinge units; default :class:`Calibration` for ``travel_rad``.
     profile:
@@ -133,7 +277,9 @@ class Cls2SimBackend:
     control_period_s:
         Nominal control period, s (``Measurement.time_s`` advances by it per exchange).
     message_id:
-        Prefix requests with a uint32 message id (must match CLS2Sim's option).
+        Prefix requests with a uint32 message id (default True; must match CLS2Sim's
+        option, ``cls-env serve --no-message-id`` turns it off on the project server).
+        Without ids see the module doc for the (restrictive) matching rule.
     pipeline:
         With ``message_id``: send all of a period's requests back to back and then collect
         their replies (one round trip per period instead of one per request; missing ones
@@ -156,12 +302,25 @@ class Cls2SimBackend:
         ``"udp"`` (default) or ``"tcp"``, framed as in :mod:`hardware.cls2sim.framing` (a
         project convention: confirm it on a real CLS2Sim before use there).
     max_retries:
-        Re-sends of an unanswered request within the reply window.
+        Re-sends of an unanswered request within the reply window (message ids only).
     connect_timeout_s:
         Reply window of each request during :meth:`reset`, s.
     late_window_s:
-        Without message ids, how long an unanswered request may still be answered late
-        (its reply is then recognised and dropped), s. Default ``max(0.05, 20 timeout)``.
+        Without message ids: the longest a copy of a reply may arrive after its request,
+        s (see the module doc). Default ``max(0.01, 10 timeout_s)``.
+    rated_torque_Nm:
+        Largest force offset magnitude sent (commands plus hand torque), N m; default
+        :data:`DEFAULT_RATED_TORQUE_NM`.
+    reassert_periods:
+        Re-send overrides and all settings every this many periods (0: never).
+    pause_reassert_s:
+        Re-assert in the first period after a host pause this long, s.
+    server_watchdog_s:
+        The CLS's watchdog time, s: a host pause this long is an alarm (0: no alarm).
+    state_probe:
+        Query the axis state (0xCD, :data:`STATE_QUERY`) in each re-assert period.
+    safe_timeout_s:
+        Reply wait of each datagram of the safe state (force offset 0, autopilot off), s.
     damping_ids:
         ``(numerator_id, denominator_id)`` of the damping settings (Float). [UNKNOWN] on
         a real CLS2Sim, so None (default) does not send damping; use
@@ -175,11 +334,11 @@ class Cls2SimBackend:
     node_id:
         Expected node id in data records; None accepts any ([UNKNOWN]).
     overrides:
-        Override names taken at reset.
+        Override names taken at reset (and at each re-assert).
     select_profile:
         CLS2Sim profile name selected (0xCF) at reset, before the settings; None: none.
     safe_on_link_loss:
-        On link loss (and :meth:`close`), try to send force offset 0 and autopilot off.
+        Send the safe state on link loss, failure, close and exit (default True).
     """
 
     def __init__(
@@ -188,15 +347,22 @@ class Cls2SimBackend:
         port: int = DEFAULT_PORT,
         *,
         timeout_s: float | None = None,
-        link_loss_s: float = 0.2,
+        link_loss_periods: int | None = None,
+        link_loss_s: float | None = None,
         calibration: Calibration | None = None,
         profile: str | SpringProfile = "fly-by-wire",
         travel_rad: float | None = None,
         control_period_s: float = 1e-3,
-        message_id: bool = False,
+        message_id: bool = True,
         max_retries: int = 1,
         connect_timeout_s: float = 1.0,
         late_window_s: float | None = None,
+        rated_torque_Nm: float = DEFAULT_RATED_TORQUE_NM,
+        reassert_periods: int = 1000,
+        pause_reassert_s: float = 0.1,
+        server_watchdog_s: float = 0.5,
+        state_probe: bool = True,
+        safe_timeout_s: float = 0.02,
         damping_ids: tuple[int, int] | None = None,
         pipeline: bool = True,
         transport: str = "udp",
@@ -213,15 +379,30 @@ class Cls2SimBackend:
             raise ValueError(f"port must be in 1..65535, got {port}")
         for name, v in (
             ("control_period_s", control_period_s),
-            ("link_loss_s", link_loss_s),
             ("connect_timeout_s", connect_timeout_s),
+            ("rated_torque_Nm", rated_torque_Nm),
+            ("safe_timeout_s", safe_timeout_s),
         ):
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0 s, got {v!r}")
+            if not (isinstance(v, (int, float)) and v > 0 and not math.isnan(v)):
+                raise ValueError(f"{name} must be a number > 0, got {v!r}")
         if timeout_s is None:
             timeout_s = control_period_s
         if not (math.isfinite(timeout_s) and timeout_s > 0):
             raise ValueError(f"timeout_s must be a finite number > 0 s, got {timeout_s!r}")
+        if link_loss_periods is None:
+            if link_loss_s is None:
+                link_loss_periods = 200
+            else:
+                if not (math.isfinite(link_loss_s) and link_loss_s > 0):
+                    raise ValueError(f"link_loss_s must be a finite number > 0 s, got {link_loss_s!r}")
+                link_loss_periods = max(1, round(link_loss_s / control_period_s))
+        if not (isinstance(link_loss_periods, int) and link_loss_periods >= 1):
+            raise ValueError(f"link_loss_periods must be an integer >= 1, got {link_loss_periods!r}")
+        if not (isinstance(reassert_periods, int) and reassert_periods >= 0):
+            raise ValueError(f"reassert_periods must be an integer >= 0, got {reassert_periods!r}")
+        for name, v in (("pause_reassert_s", pause_reassert_s), ("server_watchdog_s", server_watchdog_s)):
+            if not (isinstance(v, (int, float)) and v >= 0):
+                raise ValueError(f"{name} must be a number >= 0 s, got {v!r}")
         if max_retries < 0:
             raise ValueError(f"max_retries must be >= 0, got {max_retries}")
         if travel_rad is None:
@@ -244,14 +425,20 @@ class Cls2SimBackend:
         self.host = host
         self.port = port
         self.timeout_s = float(timeout_s)
-        self.link_loss_s = float(link_loss_s)
+        self.link_loss_periods = int(link_loss_periods)
         self.calibration = calibration
         self.travel_rad = float(travel_rad)
         self.control_period_s = float(control_period_s)
         self.message_id = bool(message_id)
         self.max_retries = int(max_retries)
         self.connect_timeout_s = float(connect_timeout_s)
-        self.late_window_s = max(0.05, 20 * self.timeout_s) if late_window_s is None else float(late_window_s)
+        self.late_window_s = max(0.01, 10 * self.timeout_s) if late_window_s is None else float(late_window_s)
+        self.rated_torque_Nm = float(rated_torque_Nm)
+        self.reassert_periods = int(reassert_periods)
+        self.pause_reassert_s = float(pause_reassert_s)
+        self.server_watchdog_s = float(server_watchdog_s)
+        self.state_probe = bool(state_probe)
+        self.safe_timeout_s = float(safe_timeout_s)
         self.damping_ids = damping_ids
         self.pipeline = bool(pipeline)
         self.pace = bool(pace)
@@ -271,6 +458,8 @@ class Cls2SimBackend:
         self._force_spec = DATA.by_name(force_id)
         self._mask = AXES.collective.id
         self.stats = LinkStats()
+        #: The last alarm's message (see the module doc), or None.
+        self.last_alarm: str | None = None
         self._sock: socket.socket | None = None
         self._server_addr: tuple[str, int] | None = None
         self._next_key = 1
@@ -285,8 +474,21 @@ class Cls2SimBackend:
         self._wired: list[tuple[codec.ItemSpec, Any]] = []
         self._period = 0
         self._last: Measurement | None = None
-        self._fail_since: float | None = None
+        self._lost_run = 0
         self._lost_link = False
+        self._connecting = False
+        self._last_reassert = 0
+        self._last_end: float | None = None
+        self._probe_ok = True
+        self._refused = False
+        # without message ids (UDP): accepted data replies of the late window, and until
+        # when no data reply is provable
+        self._noid_udp = not self.message_id and transport == "udp"
+        self._recent: dict[bytes, tuple[float, Any]] = {}  # bytes -> (accepted at, kind)
+        self._recent_q: deque[tuple[float, bytes]] = deque()
+        self._suspect = False  # an extra datagram was seen since reset
+        self._untrusted_until = -math.inf
+        self._trusted = True
 
     # ------------------------------------------------------------------ lifecycle
     def _open(self) -> None:
@@ -311,6 +513,7 @@ class Cls2SimBackend:
             self._frames = FrameReader()
             self._inbox.clear()
             self._sock = sock
+            _OPEN.add(self)
             return
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         # Bind on loopback when the server is local, so nothing listens beyond it.
@@ -318,15 +521,23 @@ class Cls2SimBackend:
             sock.bind((addr[0], 0))
         sock.setblocking(False)
         self._sock = sock
+        _OPEN.add(self)
 
     def close(self) -> None:
-        """Leave the axis safe (best effort) and close the socket (idempotent)."""
+        """Leave the axis safe (best effort, bounded, never raising) and close the socket
+        (idempotent)."""
         if self._sock is None:
             return
-        if self.safe_on_link_loss and not self._lost_link:
-            self._send_safe()
-        self._sock.close()
-        self._sock = None
+        try:
+            if self.safe_on_link_loss and not self._lost_link:
+                self._send_safe()
+        finally:
+            try:
+                self._sock.close()
+            except OSError:
+                pass
+            self._sock = None
+            _OPEN.discard(self)
 
     def __enter__(self) -> Cls2SimBackend:
         return self
@@ -358,6 +569,8 @@ class Cls2SimBackend:
 
         Raises
         ------
+        MessageIdMismatchError
+            If the server answers in the other Message Identifier mode.
         LinkLostError
             If a request of the start-up sequence gets no reply within ``connect_timeout_s``
             (after retries).
@@ -373,61 +586,78 @@ class Cls2SimBackend:
         self._open()
         self._next_start = None
         self.stats = LinkStats()
+        self.last_alarm = None
         self._pending.clear()
         self._answered.clear()
         self._sent_values.clear()
+        self._recent.clear()
+        self._recent_q.clear()
+        self._suspect = False
+        self._untrusted_until = -math.inf
         self._period = 0
-        self._fail_since = None
+        self._last_reassert = 0
+        self._last_end = None
+        self._lost_run = 0
         self._lost_link = False
+        self._probe_ok = True
         self._last = None
         budget = self.connect_timeout_s
-        if self.select_profile is not None:
-            self._checked_status(
-                lambda k: codec.pack_profile_select(self.select_profile, msg_id=k),
-                f"profile select {self.select_profile!r}",
-                budget,
-            )
-        for name in self.overrides:
-            oid = OVERRIDES.by_name(name).id
-            self._checked_status(
-                lambda k, oid=oid: codec.pack_override(self._mask, oid, msg_id=k),
-                f"override {name}",
-                budget,
-            )
-        # Write everything right after connecting (Brunner's advice, §1.5).
-        self._wired_key = None  # the calibration may have changed since the last reset
-        writes = [(self._table.autopilot_enable, 0)] + self._wire_settings(initial, 0.0)
-        for spec, value in writes:
-            self._checked_status(
-                lambda k, s=spec, v=value: codec.pack_settings_write(
-                    self._mask, s.id, v, msg_id=k, table=self._table
-                ),
-                f"setting {spec.name}={value!r}",
-                budget,
-            )
-            self._sent_values[spec.id] = value
-        force = self._checked_read(self._force_spec, budget)
-        pos = self._checked_read(DATA.position, budget)
+        self._connecting = True
+        try:
+            if self.select_profile is not None:
+                self._checked_status(
+                    lambda k: codec.pack_profile_select(self.select_profile, msg_id=k),
+                    f"profile select {self.select_profile!r}",
+                    budget,
+                )
+            for name in self.overrides:
+                oid = OVERRIDES.by_name(name).id
+                self._checked_status(
+                    lambda k, oid=oid: codec.pack_override(self._mask, oid, msg_id=k),
+                    f"override {name}",
+                    budget,
+                )
+            # Write everything right after connecting (Brunner's advice, §1.5).
+            self._wired_key = None  # the calibration may have changed since the last reset
+            writes = [(self._table.autopilot_enable, 0)] + self._wire_settings(initial, 0.0)
+            for spec, value in writes:
+                self._checked_status(
+                    lambda k, s=spec, v=value: codec.pack_settings_write(
+                        self._mask, s.id, v, msg_id=k, table=self._table
+                    ),
+                    f"setting {spec.name}={value!r}",
+                    budget,
+                )
+                self._sent_values[spec.id] = value
+            force = self._checked_read(self._force_spec, budget)
+            pos = self._checked_read(DATA.position, budget)
+        finally:
+            self._connecting = False
+        self._untrusted_until = -math.inf  # start-up replies are not measurements
         self._last = self._measurement(pos, force, 0.0)
+        self._last_end = time.perf_counter()
         return self._last
 
     # ------------------------------------------------------------------ exchange
     def exchange(self, commands: Commands, hand_torque_Nm: float = 0.0) -> Measurement:
-        """One control period: changed settings + force offset, force read, position read.
+        """One control period: settings + force offset, force read, position read.
 
         Returns
         -------
         Measurement
-            ``fresh=False`` (last good values) if any reply missed the reply window.
+            ``fresh=False`` (last good values) if any reply missed the reply window or
+            could not be proven to answer its request; the link counters of this
+            exchange (module doc, "Counters").
 
         Raises
         ------
         ValueError
-            Invalid commands or hand torque (nothing is sent).
+            Invalid commands, hand torque or force offset beyond ``rated_torque_Nm``
+            (nothing is sent).
         LinkLostError
-            After ``link_loss_s`` of consecutive lost periods, or if the link was lost.
+            After ``link_loss_periods`` consecutive lost periods, or if the link was lost.
         BackendError
-            Not connected, or CLS2Sim rejected a request.
+            Not connected, or CLS2Sim rejected a request (the safe state is sent first).
         """
         if self._sock is None or self._last is None:
             raise BackendError("Cls2SimBackend not connected: call reset() first")
@@ -438,64 +668,195 @@ class Cls2SimBackend:
         if not math.isfinite(hand_torque_Nm):
             raise ValueError(f"hand_torque_Nm must be finite, got {hand_torque_Nm!r}")
         writes = self._wire_settings_cached(commands, hand_torque_Nm)  # may raise ValueError
+        try:
+            return self._exchange(writes, hand_torque_Nm)
+        except LinkLostError:
+            raise  # the safe state was sent where it could be
+        except BaseException:
+            # BackendError, KeyboardInterrupt, anything: leave the axis without force
+            self._fail_safe()
+            raise
+
+    def _exchange(self, writes: list[tuple[codec.ItemSpec, Any]], hand_torque_Nm: float) -> Measurement:
+        s = self.stats
+        alarms0 = s.alarms
+        now = time.perf_counter()
+        gap = now - self._last_end if self._last_end is not None else 0.0
+        reassert = bool(self.reassert_periods) and self._period - self._last_reassert >= self.reassert_periods
+        if gap >= self.pause_reassert_s:
+            reassert = True
+        if self.server_watchdog_s and gap >= self.server_watchdog_s:
+            self._alarm(
+                f"host paused {gap:.3g} s between exchanges, at least the CLS's watchdog time "
+                f"{self.server_watchdog_s} s: the force offset was probably zeroed; re-asserting"
+            )
         if self.pace:
             self._wait_for_period()
         t0 = time.monotonic()
         deadline = t0 + self.timeout_s
         self._period += 1
-        self.stats.exchanges += 1
+        s.exchanges += 1
+        base = (s.dropped_stale + s.dropped_foreign + s.untrusted, s.lost, s.retries)
+        self._trusted = True
+        self._refused = False
+        reqs = self._period_requests(writes, reassert)
         ok = True
         force = pos = 0.0
         try:
             if self.message_id and self.pipeline:
-                force, pos = self._exchange_pipelined(writes, deadline)
-                writes = []
-            for spec, value in writes:
-                if spec.id != self._table.force_offset.id and self._sent_values.get(spec.id) == value:
-                    continue
-                self._sent_values.pop(spec.id, None)  # unknown until acknowledged
-                reply = self._transact(
-                    lambda k, s=spec, v=value: codec.pack_settings_write(
-                        self._mask, s.id, v, msg_id=k, table=self._table
-                    ),
-                    self._parse_status,
-                    deadline,
-                )
-                self._check_status(reply.status, f"setting {spec.name}={value!r}")
-                self._sent_values[spec.id] = value
-            if not (self.message_id and self.pipeline):
-                force = self._read(self._force_spec, deadline)
-                pos = self._read(DATA.position, deadline)
+                force, pos = self._run_pipelined(reqs, deadline)
+            else:
+                force, pos = self._run_sequential(reqs, deadline)
         except _Timeout:
             ok = False
+        except _Refused:
+            ok = False
         t_nominal = self._period * self.control_period_s
+        self._last_end = time.perf_counter()
+        stale = s.dropped_stale + s.dropped_foreign + s.untrusted - base[0]
+        lost = s.lost - base[1]
+        retries = s.retries - base[2]
+        alarms = s.alarms - alarms0
         if ok:
-            self._fail_since = None
-            self._last = self._measurement(pos, force, t_nominal, hand_torque_Nm)
-            return self._last
-        self.stats.stale_periods += 1
-        if self._fail_since is None:
-            self._fail_since = t0
-        failing = time.monotonic() - self._fail_since
-        if failing >= self.link_loss_s:
-            self._lost_link = True
-            if self.safe_on_link_loss:
-                self._send_safe()
-            raise LinkLostError(
-                f"no complete reply from CLS2Sim at {self.host}:{self.port} for {failing:.3f} s "
-                f"(link-loss time {self.link_loss_s} s; reply window {self.timeout_s * 1e3:.3g} ms "
-                f"per period; {self.stats.lost} request(s) lost). Sent force offset 0 and "
-                "autopilot off as a best effort; check that CLS2Sim runs and remote control is "
-                "enabled, then call reset()."
-            )
+            self._lost_run = 0
+            if self._trusted:
+                self._last = self._measurement(
+                    pos, force, t_nominal, hand_torque_Nm, stale, lost, retries, alarms
+                )
+                return self._last
+        else:
+            s.lost_periods += 1
+            self._lost_run += 1
+            if self._lost_run >= self.link_loss_periods:
+                self._lost_link = True
+                if self.safe_on_link_loss:
+                    self._send_safe()
+                why = (
+                    "another sender owns the axis (writes refused with status 0x05)"
+                    if self._refused
+                    else f"no complete reply from CLS2Sim at {self.host}:{self.port}"
+                )
+                raise LinkLostError(
+                    f"{why} for {self._lost_run} consecutive periods (link_loss_periods="
+                    f"{self.link_loss_periods}; reply window {self.timeout_s * 1e3:.3g} ms per "
+                    f"period; {s.lost} request(s) lost). Sent force offset 0 and autopilot off as "
+                    "a best effort; check that CLS2Sim runs and remote control is enabled, then "
+                    "call reset()."
+                )
+        s.stale_periods += 1
         last = self._last
+        assert last is not None
         return Measurement(
             time_s=t_nominal,
             hinge_angle_rad=last.hinge_angle_rad,
             hinge_torque_Nm=last.hinge_torque_Nm,
             injected_torque_Nm=hand_torque_Nm,
             fresh=False,
+            stale_replies=stale,
+            lost_requests=lost,
+            retries=retries,
+            alarms=alarms,
         )
+
+    def _alarm(self, message: str) -> None:
+        self.stats.alarms += 1
+        self.last_alarm = message
+        log.warning("CLS2Sim %s:%d: %s", self.host, self.port, message)
+
+    def _period_requests(self, writes: list[tuple[codec.ItemSpec, Any]], reassert: bool) -> list[_Req]:
+        """The period's requests in order: [state query, overrides, autopilot off,] the
+        settings to send, the force offset, then the force read and the position read."""
+        mask = self._mask
+        table = self._table
+        offset_id = table.force_offset.id
+        sent = self._sent_values
+        reqs: list[_Req] = []
+        if reassert:
+            self._last_reassert = self._period
+            self.stats.reasserts += 1
+            sent.clear()  # send every setting
+            if self.state_probe and self._probe_ok:
+                reqs.append(
+                    _Req(
+                        lambda k: codec.pack_state_control(mask, STATE_QUERY, msg_id=k),
+                        self._parse_state,
+                        self._on_state,
+                    )
+                )
+            for name in self.overrides:
+                oid = OVERRIDES.by_name(name).id
+                reqs.append(
+                    _Req(
+                        lambda k, oid=oid: codec.pack_override(mask, oid, msg_id=k),
+                        self._parse_status,
+                        lambda r, n=name: self._on_status(r, f"override {n}"),
+                    )
+                )
+            writes = [(table.autopilot_enable, 0), *writes]
+        for spec, value in writes:
+            if spec.id != offset_id and sent.get(spec.id) == value:
+                continue
+            sent.pop(spec.id, None)  # unknown until acknowledged
+            reqs.append(
+                _Req(
+                    lambda k, i=spec.id, v=value: codec.pack_settings_write(
+                        mask, i, v, msg_id=k, table=table
+                    ),
+                    self._parse_status,
+                    lambda r, sp=spec, v=value: self._on_write(r, sp, v),
+                )
+            )
+        force_id = self._force_spec.id
+        reqs.append(
+            _Req(lambda k: codec.pack_data_read(mask, force_id, msg_id=k), self._parse_force, self._on_read)
+        )
+        reqs.append(
+            _Req(
+                lambda k: codec.pack_data_read(mask, DATA.position.id, msg_id=k),
+                self._parse_position,
+                self._on_read,
+            )
+        )
+        return reqs
+
+    # reply handlers: return the value a read gives, None otherwise; raise _Refused or
+    # BackendError for a refused write
+    def _on_status(self, reply: codec.StatusReply, what: str) -> None:
+        if reply.status == STATUS_NOT_OWNER:
+            self.stats.not_owner += 1
+            self._refused = True
+            self._alarm(f"{what} refused: another sender owns the axis (status 0x05)")
+            raise _Refused
+        self._check_status(reply.status, what)
+
+    def _on_write(self, reply: codec.StatusReply, spec: codec.ItemSpec, value: Any) -> None:
+        self._on_status(reply, f"setting {spec.name}={value!r}")
+        self._sent_values[spec.id] = value
+
+    def _on_read(self, reply: codec.DataReply) -> float:
+        self._check_status(reply.status, "data read")
+        return reply.records[0][1]
+
+    def _on_state(self, reply: codec.StateReply) -> None:
+        if reply.status != STATUS_OK or not reply.records:
+            self._probe_ok = False
+            log.info("CLS2Sim refused the axis-state query (status 0x%02X); not asked again", reply.status)
+            return
+        msg = axis_state_alarm(reply.records[0].state)
+        if msg is not None:
+            self._alarm(msg)
+
+    def _parse_state(self, buf: bytes) -> codec.StateReply:
+        return codec.parse_state_reply(buf, message_id=self.message_id)
+
+    def _run_sequential(self, reqs: list[_Req], deadline: float) -> tuple[float, float]:
+        values = []
+        for r in reqs:
+            reply = self._transact(r.build, r.parse, deadline)
+            v = r.done(reply)
+            if v is not None:
+                values.append(v)
+        return values[0], values[1]
 
     def _wait_for_period(self) -> None:
         """Sleep, then spin, until this period's start on the absolute schedule."""
@@ -514,9 +875,7 @@ class Cls2SimBackend:
                 pass
         self._next_start += T
 
-    def _exchange_pipelined(
-        self, writes: list[tuple[codec.ItemSpec, Any]], deadline: float
-    ) -> tuple[float, float]:
+    def _run_pipelined(self, reqs: list[_Req], deadline: float) -> tuple[float, float]:
         """All of a period's requests back to back, then their replies (matched by id).
 
         One round trip per period instead of one per request. The server handles the
@@ -526,38 +885,19 @@ class Cls2SimBackend:
         window makes the period lost (``_Timeout``).
         """
         self._drain()
-        reqs: list[tuple[bytes, _Pending]] = []
-        sent_writes: list[tuple[codec.ItemSpec, Any, _Pending]] = []
-        mask = self._mask
-        offset_id = self._table.force_offset.id
         now = time.monotonic()
-
-        def add(payload_of: Callable[[int], bytes], parse: Callable[[bytes], Any]) -> _Pending:
+        entries: list[_Pending] = []
+        payloads: dict[int, bytes] = {}
+        for r in reqs:
             key = self._next_key
             self._next_key = (key + 1) & 0xFFFFFFFF or 1
-            entry = _Pending(key, parse, now)
-            reqs.append((payload_of(key), entry))
-            return entry
-
-        for spec, value in writes:
-            if spec.id != offset_id and self._sent_values.get(spec.id) == value:
-                continue
-            self._sent_values.pop(spec.id, None)  # unknown until acknowledged
-            e = add(
-                lambda k, i=spec.id, v=value: codec.pack_settings_write(
-                    mask, i, v, msg_id=k, table=self._table
-                ),
-                self._parse_status,
-            )
-            sent_writes.append((spec, value, e))
-        force_id = self._force_spec.id
-        e_force = add(lambda k: codec.pack_data_read(mask, force_id, msg_id=k), self._parse_force)
-        e_pos = add(lambda k: codec.pack_data_read(mask, DATA.position.id, msg_id=k), self._parse_position)
-        waiting = {entry.key: entry for _, entry in reqs}
-        payloads = {entry.key: payload for payload, entry in reqs}
-        for payload, entry in reqs:
-            self._pending.append(entry)
-            self._sendto(payload)
+            e = _Pending(key, r.parse, now)
+            entries.append(e)
+            payloads[key] = r.build(key)
+        waiting = {e.key: e for e in entries}
+        for e in entries:
+            self._pending.append(e)
+            self._sendto(payloads[e.key])
         replies: dict[int, Any] = {}
         # retries resend what is still missing (same ids: the server does not re-step a
         # repeated position read), at equal slices of the window
@@ -603,13 +943,19 @@ class Cls2SimBackend:
                 entry.given_up = True
             self.stats.lost += len(waiting)
             raise _Timeout
-        for spec, value, e in sent_writes:
-            self._check_status(replies[e.key].status, f"setting {spec.name}={value!r}")
-            self._sent_values[spec.id] = value
-        rf, rp = replies[e_force.key], replies[e_pos.key]
-        self._check_status(rf.status, f"read {self._force_spec.name}")
-        self._check_status(rp.status, f"read {DATA.position.name}")
-        return rf.records[0][1], rp.records[0][1]
+        values = []
+        refused = False
+        for r, e in zip(reqs, entries, strict=True):
+            try:
+                v = r.done(replies[e.key])
+            except _Refused:
+                refused = True
+                continue
+            if v is not None:
+                values.append(v)
+        if refused:
+            raise _Refused
+        return values[0], values[1]
 
     # ------------------------------------------------------------------ helpers
     def _wire_settings_cached(self, c: Commands, hand_torque_Nm: float) -> list[tuple[codec.ItemSpec, Any]]:
@@ -630,13 +976,27 @@ class Cls2SimBackend:
         if key != self._wired_key:
             c.validate(self.travel_rad)
             wired = self._wire_settings(c, 0.0)[:-1]
+            _check_wire_ranges(wired)
             self._wired_key, self._wired = key, wired
         else:
             off = c.force_offset_Nm
             if not isinstance(off, (int, float)) or not math.isfinite(off):
                 raise ValueError(f"Commands.force_offset_Nm must be a finite number, got {off!r}")
-        offset = self.calibration.torque_to_units(c.force_offset_Nm + hand_torque_Nm)
-        return [*self._wired, (self._table.force_offset, offset)]
+        return [
+            *self._wired,
+            (self._table.force_offset, self._offset_units(c.force_offset_Nm, hand_torque_Nm)),
+        ]
+
+    def _offset_units(self, force_offset_Nm: float, hand_torque_Nm: float) -> int:
+        """The force offset on the wire, after the rated-torque range check."""
+        total = force_offset_Nm + hand_torque_Nm
+        r = self.rated_torque_Nm
+        if not -r <= total <= r:
+            raise ValueError(
+                f"Commands.force_offset_Nm + hand_torque_Nm = {total:.6g} N m is outside the "
+                f"rated torque range [-{r:.6g}, {r:.6g}] N m (rated_torque_Nm); nothing sent"
+            )
+        return self.calibration.torque_to_units(total)
 
     def _wire_settings(self, c: Commands, hand_torque_Nm: float) -> list[tuple[codec.ItemSpec, Any]]:
         """Commands -> [(setting spec, wire value)], force offset last."""
@@ -654,11 +1014,19 @@ class Cls2SimBackend:
         if self.damping_ids is not None:
             out.append((t.damping_numerator, _f32(c.damping_numerator)))
             out.append((t.damping_denominator, _f32(c.damping_denominator)))
-        out.append((t.force_offset, cal.torque_to_units(c.force_offset_Nm + hand_torque_Nm)))
+        out.append((t.force_offset, self._offset_units(c.force_offset_Nm, hand_torque_Nm)))
         return out
 
     def _measurement(
-        self, pos_wire: float, force_wire: float, t: float, injected: float = 0.0
+        self,
+        pos_wire: float,
+        force_wire: float,
+        t: float,
+        injected: float = 0.0,
+        stale: int = 0,
+        lost: int = 0,
+        retries: int = 0,
+        alarms: int = 0,
     ) -> Measurement:
         cal = self.calibration
         torque = (
@@ -671,6 +1039,10 @@ class Cls2SimBackend:
             hinge_angle_rad=cal.norm_to_angle(pos_wire),
             hinge_torque_Nm=torque,
             injected_torque_Nm=injected,
+            stale_replies=stale,
+            lost_requests=lost,
+            retries=retries,
+            alarms=alarms,
         )
 
     def _parse_status(self, buf: bytes) -> codec.StatusReply:
@@ -692,12 +1064,14 @@ class Cls2SimBackend:
                 raise Cls2SimParseError(f"data {spec.name} value {value!r} is not finite")
             return r
 
+        parse.kind = spec.id  # type: ignore[attr-defined]  # the no-id rule compares kinds
         return parse
 
     def _read(self, spec: codec.ItemSpec, deadline: float) -> float:
+        parse = {self._force_spec.id: self._parse_force, DATA.position.id: self._parse_position}.get(spec.id)
         reply = self._transact(
             lambda k: codec.pack_data_read(self._mask, spec.id, msg_id=k),
-            self._data_parser(spec),
+            parse or self._data_parser(spec),
             deadline,
         )
         self._check_status(reply.status, f"read {spec.name}")
@@ -733,22 +1107,33 @@ class Cls2SimBackend:
         )
 
     def _send_safe(self) -> None:
-        """Best effort: force offset 0 and autopilot off, one datagram each, short wait."""
+        """Best effort: force offset 0 and autopilot off, one request each, waiting at most
+        ``safe_timeout_s`` for each reply; never raises."""
+        if self._sock is None or self._server_addr is None:
+            return
         t = self._table
-        try:
-            for spec in (t.force_offset, t.autopilot_enable):
-                try:
-                    self._transact(
-                        lambda k, s=spec: codec.pack_settings_write(
-                            self._mask, s.id, 0, msg_id=k, table=self._table
-                        ),
-                        self._parse_status,
-                        time.monotonic() + min(self.timeout_s, 0.02),
-                    )
-                except _Timeout:
-                    pass
-        except OSError as e:
-            log.warning("could not send the safe state to CLS2Sim: %s", e)
+        for spec in (t.force_offset, t.autopilot_enable):
+            try:
+                self._transact(
+                    lambda k, s=spec: codec.pack_settings_write(
+                        self._mask, s.id, 0, msg_id=k, table=self._table
+                    ),
+                    self._parse_status,
+                    time.monotonic() + self.safe_timeout_s,
+                )
+            except _Timeout:
+                pass
+            except BaseException as e:  # noqa: BLE001 - cleanup must not raise
+                log.warning("could not send the safe state to CLS2Sim: %s", e)
+                return
+
+    def _fail_safe(self) -> None:
+        """The safe state after a failed exchange (if configured); never raises."""
+        if self.safe_on_link_loss:
+            try:
+                self._send_safe()
+            except BaseException:  # noqa: BLE001
+                pass
 
     # ------------------------------------------------------------------ datagrams
     def _transact(
@@ -762,8 +1147,11 @@ class Cls2SimBackend:
         self._next_key = (self._next_key + 1) & 0xFFFFFFFF or 1
         payload = build(key if self.message_id else None)
         entry = _Pending(key, parse, time.monotonic())
-        self._pending.append(entry)
-        attempts = self.max_retries + 1
+        if not self._noid_udp:
+            self._pending.append(entry)
+        # without ids a re-sent read makes a second answer that would be taken for the next
+        # read: no retries
+        attempts = self.max_retries + 1 if self.message_id else 1
         now = time.monotonic()
         slot = max(deadline - now, 0.0) / attempts
         for attempt in range(attempts):
@@ -778,6 +1166,9 @@ class Cls2SimBackend:
                 break
         entry.given_up = True
         self.stats.lost += 1
+        if self._noid_udp:
+            self._pending.clear()  # not matched by order over UDP
+            self._quarantine()  # its reply may still come
         raise _Timeout
 
     def _sendto(self, payload: bytes) -> None:
@@ -870,6 +1261,8 @@ class Cls2SimBackend:
                 return None
 
     def _expire(self) -> None:
+        if self.transport == "tcp" and not self.message_id:
+            return  # in order and lossless: a late reply still comes, first
         now = time.monotonic()
         while (
             self._pending
@@ -883,9 +1276,13 @@ class Cls2SimBackend:
         if (addr[0], addr[1]) != self._server_addr:
             self.stats.dropped_foreign += 1
             return None
+        if self._connecting:
+            self._check_mode(data)
         if self.message_id:
             return self._classify_by_id(data, current)
-        # No ids: the oldest unanswered request is the one this datagram answers.
+        if self._noid_udp:
+            return self._classify_noid(data, current)
+        # No ids over TCP (ordered, lossless): the oldest unanswered request is the one this datagram answers.
         if not self._pending:
             self.stats.dropped_stale += 1  # e.g. a duplicate of an answered reply
             return None
@@ -904,6 +1301,74 @@ class Cls2SimBackend:
             self._count_unmatched(data)
             return None
         self._pending.popleft()
+        return reply
+
+    def _check_mode(self, data: bytes) -> None:
+        """At connect: raise :class:`MessageIdMismatchError` if ``data`` is a reply in the
+        other Message Identifier mode."""
+        where = f"CLS2Sim at {self.host}:{self.port}"
+        if self.message_id:
+            # our id read as a command word: "unknown command", a 3-byte error without id
+            if len(data) == _STATUS_REPLY_LEN and data[:2] == b"\x01\x00" and data[2] != STATUS_OK:
+                raise MessageIdMismatchError(
+                    f"{where} answers without message ids (status 0x{data[2]:02X} to an id-prefixed "
+                    "request): pass message_id=False to Cls2SimBackend, or start the server with "
+                    "message ids (cls-env serve without --no-message-id)"
+                )
+        elif len(data) >= 7 and int.from_bytes(data[:2], "little") == len(data) - 2:
+            # our command word echoed as a message id
+            if int.from_bytes(data[2:6], "little") in COMMANDS:
+                raise MessageIdMismatchError(
+                    f"{where} answers with message ids: pass message_id=True to Cls2SimBackend "
+                    "(the default), or start the server with --no-message-id"
+                )
+
+    def _quarantine(self) -> None:
+        """Without ids: no data reply is provable for the next ``late_window_s``."""
+        self._untrusted_until = time.monotonic() + self.late_window_s
+
+    def _classify_noid(self, data: bytes, current: _Pending | None) -> Any:
+        """UDP without ids (module doc, "Reply matching"): ``current`` is the one request
+        outstanding (None while draining)."""
+        status_shaped = len(data) == _STATUS_REPLY_LEN
+        if current is None:
+            self.stats.dropped_stale += 1  # unasked: a duplicate or a late reply
+            if not status_shaped:
+                self._suspect = True
+                if data not in self._recent:
+                    self._quarantine()  # a late reply: more may be in flight
+            return None
+        try:
+            reply = current.parse(data)
+        except Cls2SimParseError:
+            self._count_unmatched(data)
+            if not status_shaped:
+                self._suspect = True
+                self._quarantine()
+            return None
+        if not status_shaped:
+            now = time.monotonic()
+            kind = getattr(current.parse, "kind", None)
+            seen = self._recent.get(data)
+            if seen is not None:
+                # the same bytes as an accepted reply (of this read or another, which looks
+                # the same): a copy of it, or this answer with the same value; either way the
+                # real answer may still be in flight. Not provable.
+                self.stats.untrusted += 1
+                self._trusted = False
+                self._quarantine()
+            elif now < self._untrusted_until:
+                self.stats.untrusted += 1
+                self._trusted = False
+            q = self._recent_q
+            horizon = now - self.late_window_s
+            while q and q[0][0] < horizon:
+                t_old, old = q.popleft()
+                got = self._recent.get(old)
+                if got is not None and got[0] == t_old:
+                    del self._recent[old]
+            self._recent[data] = (now, kind)
+            q.append((now, data))
         return reply
 
     def _count_unmatched(self, data: bytes) -> None:
@@ -942,6 +1407,25 @@ class Cls2SimBackend:
         else:
             self.stats.dropped_foreign += 1
         return None
+
+
+def _check_wire_ranges(wired: list[tuple[codec.ItemSpec, Any]]) -> None:
+    """Wire values against the ranges the protocol documents (codec): normalised trim in
+    [-1, 1], flags 0/1, UInt16 settings in 0..65535, Float settings finite and >= 0."""
+    for spec, v in wired:
+        name = spec.name
+        if name == "trim_position":
+            ok, rng = -1.0 <= v <= 1.0, "[-1, 1] (normalised)"
+        elif spec.fmt == "B":
+            ok, rng = v in (0, 1), "0 or 1"
+        elif spec.fmt == "H":
+            ok, rng = 0 <= v <= 0xFFFF, "0..65535 (UInt16)"
+        elif spec.fmt == "f":
+            ok, rng = math.isfinite(v) and v >= 0, "a finite number >= 0"
+        else:
+            continue
+        if not ok:
+            raise ValueError(f"setting {name} = {v!r} is outside its range {rng}; nothing sent")
 
 
 def _f32(x: float) -> float:

@@ -17,7 +17,7 @@ from hardware.cls2sim import codec
 from hardware.cls2sim.client import Cls2SimBackend
 from hardware.cls2sim.codec import DEFAULT_DAMPING_IDS, SETTINGS
 from hardware.cls2sim.server import Cls2SimServer, ServerConfig
-from hardware.cls2sim.testing import linear_lever_factory
+from hardware.cls2sim.testing import counting_factory, linear_lever_factory
 
 LOOPBACK = "127.0.0.1"
 
@@ -25,8 +25,20 @@ LOOPBACK = "127.0.0.1"
 @pytest.fixture
 def server():
     srv = Cls2SimServer(
-        ServerConfig(port=0, lockstep=True, record_requests=64, watchdog_s=0, message_id=False),
+        ServerConfig(port=0, lockstep=True, record_requests=64, watchdog_s=0, message_id=True),
         backend_factory=linear_lever_factory,
+    )
+    srv.start()
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture
+def noid_server():
+    # without ids only distinct replies are provable: a CLS whose readings change each step
+    srv = Cls2SimServer(
+        ServerConfig(port=0, lockstep=True, message_id=False, watchdog_s=0),
+        backend_factory=counting_factory,
     )
     srv.start()
     yield srv
@@ -51,7 +63,7 @@ def client(port: int, **kw) -> Cls2SimBackend:
 
 
 def decoded(requests) -> list:
-    return [codec.parse_request(r) for r in requests]
+    return [codec.parse_request(r, message_id=True) for r in requests]
 
 
 # ---------------------------------------------------------------------------- contract
@@ -185,23 +197,23 @@ def test_reset_without_server_raises_link_lost_quickly():
 
 
 def test_server_stopped_mid_run_gives_stale_periods_then_link_lost(server):
-    c = client(server.port, timeout_s=0.005, link_loss_s=0.2)
+    c = client(server.port, timeout_s=0.005, link_loss_periods=40)
     c.reset()
     good = c.exchange(Commands())
     assert good.fresh
     server.stop()
     t0 = time.monotonic()
     stale = []
-    with pytest.raises(LinkLostError, match="for 0.2"):
-        for _ in range(1000):  # bounded: 0.2 s / 5 ms = 40 periods are expected
+    with pytest.raises(LinkLostError, match="for 40 consecutive periods"):
+        for _ in range(1000):  # bounded: 40 lost periods are expected
             m = c.exchange(Commands())
-            assert not m.fresh
+            assert not m.fresh and m.lost_requests >= 1
             assert m.hinge_angle_rad == good.hinge_angle_rad  # last good, flagged stale
             stale.append(m)
     elapsed = time.monotonic() - t0
-    # raised once 0.2 s of failures accumulated: not before, and within a few periods
-    assert 0.2 <= elapsed < 0.2 + 0.1
-    assert len(stale) >= 0.2 / 0.005 * 0.5 and c.stats.stale_periods == len(stale) + 1
+    # raised at the 40th lost period of 5 ms windows: not before, and not much later
+    assert 40 * 0.005 <= elapsed < 40 * 0.005 + 0.1
+    assert len(stale) == 39 and c.stats.lost_periods == 40
     with pytest.raises(LinkLostError, match="call reset"):
         c.exchange(Commands())
     c.close()
@@ -222,20 +234,24 @@ def test_link_loss_sends_the_safe_state_where_it_can(server):
 
 @pytest.mark.parametrize("message_id", [False, True])
 def test_replies_delayed_past_the_timeout_are_stale_counted_late_and_never_fresh(
-    message_id, server, mid_server
+    message_id, noid_server, mid_server
 ):
-    srv = mid_server if message_id else server
-    c = client(srv.port, timeout_s=0.004, message_id=message_id, max_retries=0)
+    srv = mid_server if message_id else noid_server
+    c = client(srv.port, timeout_s=0.004, message_id=message_id, max_retries=0, late_window_s=0.01)
     c.reset()
+    push = Commands(force_offset_Nm=3.0)  # a moving lever: no two replies alike
+    for _ in range(5):
+        c.exchange(push)
     srv.faults.delay_s = 0.02
-    ms = [c.exchange(Commands()) for _ in range(5)]
+    ms = [c.exchange(push) for _ in range(5)]
     assert not any(m.fresh for m in ms)
     assert c.stats.lost >= 5
     srv.faults.delay_s = 0.0
     time.sleep(0.05)  # all delayed replies are now queued at the client
-    ms = [c.exchange(Commands()) for _ in range(20)]
-    assert c.stats.late >= 5  # every delayed reply was recognised as late ...
-    assert c.stats.dropped_stale >= c.stats.late
+    ms = [c.exchange(push) for _ in range(20)]
+    if message_id:
+        assert c.stats.late >= 5  # every delayed reply was recognised as late ...
+    assert c.stats.dropped_stale >= max(c.stats.late, 5)
     # ... and once in step again, periods are fresh and carry the server's truth
     assert ms[-1].fresh
     assert ms[-1].hinge_angle_rad == pytest.approx(srv.measurement.hinge_angle_rad, rel=1e-6)
@@ -258,23 +274,25 @@ def test_duplicated_replies_with_message_ids_are_dropped_and_never_applied(mid_s
     c.close()
 
 
-def test_duplicated_replies_without_message_ids_are_detected_and_counted(server):
-    """Without ids a duplicate is only recognisable as an *extra* datagram.
-
-    A duplicated force reply that lands after the position request was sent is
-    byte-identical in shape to the position reply, so this mode cannot promise values
-    (the client docs say so and recommend message ids); it does promise that the extras
-    are counted and that the link keeps working.
-    """
-    c = client(server.port, message_id=False)
+def test_duplicated_replies_without_message_ids_are_never_taken_for_another_answer(noid_server):
+    """Without ids a duplicate has the shape of the next read's reply: the client takes
+    no value it cannot prove (module doc), so every fresh period carries the server's
+    truth, and the duplicates are counted."""
+    srv = noid_server
+    c = client(srv.port, message_id=False, late_window_s=0.005)
     c.reset()
-    server.faults.duplicate = True
-    ms = [c.exchange(Commands(force_offset_Nm=0.2)) for _ in range(100)]
-    server.faults.duplicate = False
-    time.sleep(0.01)
-    c.exchange(Commands(force_offset_Nm=0.2))  # drains the last duplicates
-    assert c.stats.dropped_stale >= 100 * 3 - 5
-    assert sum(m.fresh for m in ms) == 100 and c.stats.lost == 0
+    srv.faults.duplicate = True
+    ms = []
+    for i in range(300):
+        m = c.exchange(Commands(force_offset_Nm=2.0 + (i % 5)))
+        ms.append(m)
+        if m.fresh:
+            assert m.hinge_angle_rad == pytest.approx(srv.measurement.hinge_angle_rad, rel=1e-6)
+    assert c.stats.lost == 0  # every period completed: the link is fine
+    assert sum(m.fresh for m in ms) >= 30  # and some are provable
+    assert sum(m.stale_replies for m in ms) >= 300  # the extra copies, counted per exchange
+    assert c.stats.stale_periods == sum(not m.fresh for m in ms)
+    c.close()
 
 
 def test_reordered_replies_with_message_ids_are_matched_not_misapplied(mid_server):
