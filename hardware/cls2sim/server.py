@@ -1353,7 +1353,7 @@ class Cls2SimServer:
         elif sid == t.friction_engineering.id:
             v = finite(value)
             hi = cal.units_to_torque(FRICTION_UNITS_MAX)
-            if not 0.0 <= v <= hi:
+            if not 0.0 <= v <= hi * (1 + 1e-6):  # float32 on the wire: 65.535 is 65.535004
                 raise _Reject(bad, f"friction must be in [0, {hi:.6g}] N m, got {v}")
             setting = clamp(cal.friction_Nm_to_setting(v), FRICTION_SETTING_MAX, "the model's maximum")
             new_c = replace(c, friction_setting=setting)

@@ -358,7 +358,12 @@ def test_flood_of_10000_bad_datagrams_leaves_a_good_client_served_and_state_unch
     bad = _bad_datagrams(rng, 10_000)
     with lever_server() as srv:
         client = Cls2SimBackend(
-            LOOPBACK, srv.port, damping_ids=DEFAULT_DAMPING_IDS, timeout_s=0.5, max_retries=0
+            LOOPBACK,
+            srv.port,
+            damping_ids=DEFAULT_DAMPING_IDS,
+            timeout_s=0.5,
+            max_retries=0,
+            message_id=False,
         )
         attacker = udp_socket()
         attacker.setblocking(False)
