@@ -18,7 +18,8 @@ Timing modes
   :class:`~hardware.cls2sim.client.Cls2SimBackend` does) gets the force at the start of
   the period and the position at its end. With message ids on, a repeated 0x11 read with
   the same id (a client retry) re-sends the cached answer without stepping again.
-  In external-control mode each 0xAF/0xAE request is one step.
+  In external-control mode each 0xAF/0xAE request is one step. Only the owner's reads
+  step (see Ownership): a bystander reading position does not advance the model.
 
 Mapping to the backend (wire value -> :class:`hardware.backend.Commands`, calibration in
 :class:`~hardware.cls2sim.calibration.Calibration`)
@@ -35,22 +36,84 @@ Other known settings are stored, acknowledged and have no effect on the model.
 
 Project conventions for [UNKNOWN] items (logged once at start)
 ---------------------------------------------------------------
-node id 4; error status 0x02 = unknown command / sub-ID / bad length, 0x04 = bad axis
-mask / value out of range / not allowed; error replies carry no payload; message-id
-replies count the id in the length; external-control replies carry no message id; mask
+node id 4; error statuses below; message-id replies count the id in the length; external-control replies carry no message id; mask
 bits of absent axes are ignored (``absent_axis_policy="ignore"``), a mask with no
 collective bit or with bits above 0x8000 (possible Node-ID-mode flag) is status 0x04;
-state control 1 = initialise, 2 = stop, 3 = fault reset, states 0 off / 1 initialising /
-2 ready / 3 fault, temperature 35 °C; the damping pair is applied when both values make a
-valid ratio (0.01…1), in between the last valid pair holds; profile select by name takes
+state control 0 = query, 1 = initialise, 2 = stop, 3 = fault reset, states 0 off /
+1 initialising / 2 ready / 3 fault / 4 watchdog tripped, temperature 35 °C; the damping
+pair is applied as written, its ratio clamped to the realisable 0.01…1; profile select by name takes
 a name of :data:`hardware.params.PROFILES`, rebuilds the backend with that profile at the
 current angle and resets remote settings (the doc: selecting a profile replaces them).
 
 Robustness: a malformed datagram never changes state. If it has a command word the reply
 is an error status; a datagram too short for a command word, and a malformed external
-control packet (that format has no status), are dropped and counted. Watchdog: when no
-well-formed request arrives for ``watchdog_s`` the axis is made safe (force offset 0,
-injected hand torque 0, autopilot off); the next request re-arms it.
+control packet (that format has no status), are dropped and counted.
+
+Error statuses (project conventions, :data:`codec.STATUSES`)
+------------------------------------------------------------
+``0x00`` ok; ``0x02`` unknown command / sub-ID / bad length; ``0x04`` bad axis mask, value
+outside its range (below), or not allowed in this state; ``0x05`` a write from a sender
+that does not own the axis. Error replies carry no payload and change nothing. 0xCD
+command 0 is a state query (a read: any sender, no change).
+
+Ownership
+---------
+A sender is the UDP source address (ip, port) or one TCP connection. The first sender
+of a *successful write* (0xCE settings, 0xCD state command other than 0, 0xCF profile,
+0xD1 override, 0xAF/0xAE external control) owns the axis; there is no explicit claim in
+the protocol. Writes from any other sender get status 0x05 (external control: no reply)
+and are logged once per sender; reads from others are answered but neither feed the
+watchdog nor advance lock-step. Before any owner exists, reads are answered and step
+lock-step but arm nothing. Ownership is released when the owner's watchdog trips, or at
+once when the owner's TCP connection closes (the axis is then made safe as below); the
+next sender to write becomes the owner, so a restarted host takes over after at most
+``watchdog_s``. With ``watchdog_s=0`` ownership is kept until a TCP close.
+
+Watchdog
+--------
+Fed only by the owner's well-formed requests, reads and writes alike; silent until a
+first owner exists. It guards what needs a live host: the streamed force offset (0xCE
+0xD0) and external-control forces (and the test hook's hand torque). When the owner has
+sent nothing for ``watchdog_s`` (default 0.5 s; checked every control period in real
+time and every 5 ms in the socket loop, so it trips within about 0.51 s) they go to 0,
+move-back goes on (a released lever returns to its trim, or to the autopilot target),
+the 0xCD state becomes :data:`AXIS_STATE_WATCHDOG` (4) until the next owner write, and
+one warning is logged. Persistent settings (trim, autopilot enable/position, profile,
+friction, damping, scale, overrides) keep their values: a host that writes its settings
+every 5 s and leaves an autopilot running keeps it. A stopped (0xCD 2, state 0) or
+faulted (state 3) axis applies no force offset at all; the written value is kept and
+applies again after initialise (0xCD 1).
+
+Range checks (every write; out of range: status 0x04, nothing changes)
+----------------------------------------------------------------------
+force offset 0xD0: within the rated peak hinge torque, gear ratio x k_t x peak current
+(:attr:`Cls2SimServer.peak_torque_Nm`, 200.4 N m for the default unit), also for
+external-control forces; scale 0x20: 0..1000 (published up to 999-1000; the model
+realises 0..100 %: more is clamped to 100 % with a log line); friction 0x25: 0 (off) or
+20..65535 internal units (published 20..65535), friction 0x26: 0..65.535 N m (the same
+span; no published figure), the model realises up to 100 setting units (5 N m): more
+is clamped with a log line; damping numerator/denominator ([UNKNOWN] IDs, no published
+figure): each 0.001..1000, their ratio clamped to the realisable 0.01..1 with a log
+line; trim 0x90 and autopilot
+position 0x80: -1..1; flags (move-back, autopilot enable, profile mode, vibration): 0/1;
+other stored-only settings: their wire type's range.
+
+Message ids and a framing mismatch
+----------------------------------
+Message ids are on by default (``--no-message-id`` for the vendor's default framing).
+A client without ids talking to a server with ids has its command word read as the id
+and gets ``05 00 <its command word, 4 bytes LE> 02`` (7 bytes: length 5, "status" =
+the low byte of its own command, 0xD0 for a read). A client with ids talking to a
+server without gets ``01 00 02`` (3 bytes; every reply with an id is >= 7 bytes).
+Neither changes state or takes ownership. Client ids should avoid the command codes
+(0xAE, 0xAF, 0xCD..0xD1), which a server without ids would read as a command.
+
+TCP
+---
+Non-blocking, ``selectors``-based: every pending connect is accepted in each pass
+(backlog ``tcp_backlog``, 128), replies are queued per client and a client with more
+than ``tcp_out_cap`` (64 KiB) unsent is disconnected and logged, the others are not
+held up. Hosts may be IPv4 or IPv6 (``--host ::1``).
 """
 
 from __future__ import annotations
