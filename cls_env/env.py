@@ -380,6 +380,7 @@ class CLSCollectiveEnv(gym.Env):
             raise RuntimeError("step() after close(): make a new env")
         grip, ftr, ptr, trim, clipped = self._parse_action(action)
         n = self.n_sub
+        self.host.reset_link_counts()
         if self.envelope is not None:
             self.envelope.reset_counts()
         gust = self._gust.block(n)
@@ -497,6 +498,9 @@ class CLSCollectiveEnv(gym.Env):
         """This step's link and envelope counts, over all of its control periods."""
         stale = 0 if rec is None else int(rec.shape[0] - np.count_nonzero(rec[:, SIG.measurement_fresh]))
         out: dict[str, Any] = {"stale_periods": stale}
+        out.update(self.host.link_counts if rec is not None else dict.fromkeys(self.host.link_counts, 0))
+        if out["link_alarms"]:
+            out["link_alarm"] = str(getattr(self.backend, "last_alarm", "") or "")
         if self.envelope is not None:
             out.update(self.envelope.counts())
             out["emergency_stop"] = self.envelope.stopped

@@ -72,6 +72,9 @@ class ClsHost:
         self.backend = backend
         #: bounds the pilot's force before it is injected (:mod:`cls_env.envelope`); None: off
         self.envelope = envelope
+        #: link counters summed over the periods since :meth:`reset_link_counts` (the env: one
+        #: agent step): lost periods (a request unanswered), retries, stale replies, alarms
+        self.link_counts = {"lost_periods": 0, "retries": 0, "stale_replies": 0, "link_alarms": 0}
         self.gearing = gearing
         self.settings = settings
         self.gx = np.ascontiguousarray(gravity_x_m, float)
@@ -176,12 +179,22 @@ class ClsHost:
         )
         m = self.backend.exchange(cmd, hand_Nm)
         self._m = m
+        if m.lost_requests or m.retries or m.stale_replies or m.alarms:
+            lc = self.link_counts
+            lc["lost_periods"] += 1 if m.lost_requests else 0
+            lc["retries"] += m.retries
+            lc["stale_replies"] += m.stale_replies
+            lc["link_alarms"] += m.alarms
         host_post(
             self._d, self.hc, *self.tables, self.ref.y, self.ref.aux, self.ref.coefficients,
             self.backend.control_period_s, m.hinge_angle_rad, m.hinge_torque_Nm, m.hinge_rate_rad_s,
             m.accel_frp_mps2, m.injected_torque_Nm, m.fresh, float(hand_force_N), self._sig,
         )  # fmt: skip
         return self._sig
+
+    def reset_link_counts(self) -> None:
+        for k in self.link_counts:
+            self.link_counts[k] = 0
 
     def sync_after_kernel(self) -> None:
         """After a fused loop advanced the emulator directly: refresh the last measurement."""
