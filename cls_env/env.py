@@ -117,7 +117,8 @@ class CLSCollectiveEnv(gym.Env):
     friction_N=1.0, start="flight", starting_trim=0.5, gust_intensity=0.772, task="hover",
     control_hz=1000, agent_hz=100, action_mode="force", max_grip_force_N=100.0,
     arm_mass_kg=2.0, arm_damping_Ns_per_m=15.0, arm_stiffness_N_per_m=300.0,
-    render_mode=None, feel_spec=None, identified=None, cls_overrides=None)``
+    render_mode=None, feel_spec=None, identified=None, cls_overrides=None,
+    force_envelope="default")``
 
     * ``profile``: ``"fly-by-wire"``, ``"nextgen"``, ``"classic"`` (paper Table 2) or a
       :class:`hardware.params.SpringProfile`.
@@ -141,6 +142,11 @@ class CLSCollectiveEnv(gym.Env):
       paper's nominal feel). Never derived from the unit under test.
     * ``identified``: ``cls-env identify --json`` output (a dict or a file path): adds the
       rendering-fidelity verdict against the identified parameters (paper Figure 22).
+    * ``force_envelope``: an :class:`cls_env.envelope.EnvelopeParams` (maximum injected force,
+      slew rate, a band at the stops), or None; ``"default"`` puts the default envelope on a
+      backend that injects the pilot's force into hardware (CLS2Sim) and none on the
+      emulator. ``env.unwrapped.emergency_stop()`` latches it (no injected force, no force
+      offset) until ``clear_emergency_stop()``. Its counts are in ``info``.
     * ``backend_options``: for ``CLSCollectiveUDP-v0``, keyword arguments of
       :class:`hardware.cls2sim.client.Cls2SimBackend` (``host``, ``port``, ``message_id``,
       ``damping_ids``, ``calibration``, ...).
@@ -287,9 +293,6 @@ class CLSCollectiveEnv(gym.Env):
             if gravity_table is None:  # ~20 s of trim ramps on the hardware (paper Figure 8)
                 gx, gG, _ = estimate_gravity_table(self.backend, self.gearing, half, seed=0)
             self.force_source = "injected"  # the pilot's force, realised by the force offset
-        # the emulator runs the whole agent step in one compiled call; other backends (and an
-        # emulator whose replies are delayed) go through the same compiled pieces around
-        # their Python exchange
         # the envelope bounds a force injected into hardware (a person may hold the grip); the
         # emulator's simulated hand is no person: off there unless asked for
         if isinstance(force_envelope, str) and force_envelope == "default":
@@ -297,6 +300,9 @@ class CLSCollectiveEnv(gym.Env):
         if force_envelope is not None and not isinstance(force_envelope, EnvelopeParams):
             raise ValueError(f"force_envelope must be an EnvelopeParams or None, got {force_envelope!r}")
         self.envelope = ForceEnvelope(force_envelope) if force_envelope is not None else None
+        # the emulator runs the whole agent step in one compiled call; other backends (and an
+        # emulator with delayed replies or an envelope) go through the same compiled pieces
+        # period by period around their Python exchange
         can_fuse = (
             backend == "emulator" and getattr(self.backend, "supports_fused", True) and self.envelope is None
         )
