@@ -96,6 +96,19 @@ class CLSCollectiveEnv(gym.Env):
     The task's (``cls_env.tasks``): ``-min((e / e_adequate)^2, 4)`` at the end of each agent
     step, ``e`` the height error, ``e_adequate`` the task's adequate height tolerance.
 
+    ## Info
+
+    Every signal of the last control period (``cls_env.period.SIG``: positions, forces, the
+    drive model's state, ``measurement_fresh``), the aircraft's height and climb rate, the
+    reference height, ``action_clipped`` and ``termination_reason``; counts over **all** the
+    step's control periods: ``stale_periods`` (periods without a fresh measurement),
+    ``lost_periods`` (a request unanswered), ``retries``, ``stale_replies`` and
+    ``link_alarms`` (with ``link_alarm``, the last message: a watchdog trip, a write refused
+    by another owner) on CLS2Sim; with a force envelope ``envelope_force_limited``,
+    ``envelope_slew_limited``, ``envelope_stop_band_cut``, ``envelope_estop_periods`` and
+    ``emergency_stop``. With ``record=True`` the step that ends the episode adds
+    ``fidelity``, the run's verdicts.
+
     ## Starting State
 
     The lever starts at a random position (uniform over 90 % of the travel, seeded) and the
