@@ -356,14 +356,11 @@ def _bad_datagrams(rng: random.Random, n: int) -> list[bytes]:
 def test_flood_of_10000_bad_datagrams_leaves_a_good_client_served_and_state_unchanged():
     rng = random.Random(1234)
     bad = _bad_datagrams(rng, 10_000)
-    with lever_server() as srv:
+    # message ids on both sides (the default): the good client's replies are then provably
+    # its own; the flood, built in the vendor framing, is malformed for this server as well
+    with lever_server(message_id=True) as srv:
         client = Cls2SimBackend(
-            LOOPBACK,
-            srv.port,
-            damping_ids=DEFAULT_DAMPING_IDS,
-            timeout_s=0.5,
-            max_retries=0,
-            message_id=False,
+            LOOPBACK, srv.port, damping_ids=DEFAULT_DAMPING_IDS, timeout_s=0.5, max_retries=0, message_id=True
         )
         attacker = udp_socket()
         attacker.setblocking(False)

@@ -24,31 +24,34 @@ def test_frame_round_trip_across_arbitrary_chunks():
         frame(b"x" * 70000)
 
 
+def _lockstep_trace(transport: str, message_id: bool) -> list[float]:
+    cfg = ServerConfig(port=0, lockstep=True, transport=transport, message_id=message_id, watchdog_s=0.0)
+    with Cls2SimServer(cfg) as srv:
+        c = Cls2SimBackend(
+            "127.0.0.1", srv.port, transport=transport, message_id=message_id,
+            damping_ids=DEFAULT_DAMPING_IDS, timeout_s=0.5, pace=False,
+        )  # fmt: skip
+        c.reset()
+        xs = []
+        for k in range(300):
+            m = c.exchange(Commands(force_offset_Nm=2.0 * math.sin(k / 40)))
+            assert m.fresh
+            xs.append(m.hinge_angle_rad)
+        c.close()
+        assert srv.counters["ok"] >= 600
+    return xs
+
+
 @pytest.mark.parametrize("message_id", [False, True])
 def test_tcp_client_drives_lockstep_server_like_udp(message_id):
-    cfgs = {
-        t: ServerConfig(port=0, lockstep=True, transport=t, message_id=message_id, watchdog_s=0.0)
-        for t in ("udp", "tcp")
-    }
-    traces = {}
-    for t, cfg in cfgs.items():
-        with Cls2SimServer(cfg) as srv:
-            c = Cls2SimBackend(
-                "127.0.0.1", srv.port, transport=t, message_id=message_id, damping_ids=DEFAULT_DAMPING_IDS,
-                timeout_s=0.5, link_loss_s=2.0, pace=False,
-            )  # fmt: skip
-            c.reset()
-            xs = []
-            for k in range(300):
-                m = c.exchange(Commands(force_offset_Nm=2.0 * math.sin(k / 40)))
-                assert m.fresh
-                xs.append(m.hinge_angle_rad)
-            c.close()
-            traces[t] = xs
-            assert srv.counters["ok"] >= 600
+    # The reference is UDP with message ids (the default framing): over UDP without ids
+    # the client marks replies it cannot prove as not fresh (client module doc), so that
+    # leg is no reference; TCP is ordered and lossless, with or without ids.
+    ref = _lockstep_trace("udp", True)
+    xs = _lockstep_trace("tcp", message_id)
     # same bytes, same lock-step server: the same trajectory (noise seeds aside, within
     # 2 encoder counts of 2e-5 rad)
-    assert max(abs(a - b) for a, b in zip(traces["udp"], traces["tcp"], strict=True)) < 4e-5
+    assert max(abs(a - b) for a, b in zip(ref, xs, strict=True)) < 4e-5
 
 
 def test_tcp_connect_refused_is_a_clear_error():
