@@ -37,32 +37,40 @@ with that id is accepted; replies with the id of an earlier request are dropped 
 a period are pipelined and re-sent up to ``max_retries`` times within the window.
 
 **Without message ids** (``message_id=False``) a UDP reply carries no identity, and the
-force (0x21) and position (0x11) replies have the same shape, so the client implements
-this rule:
+force (0x21) and position (0x11) replies have the same shape; a duplicated *request*
+even makes a second, different reply. So the client accepts a data reply only where no
+copy of an earlier datagram can still be in flight:
 
 * one request outstanding at a time; the socket is drained before each request;
-* no retries (``max_retries`` applies with message ids only): a re-sent read makes a
-  second answer that would be taken for the next read;
-* a data reply is *provable* only if (a) no request went unanswered, (b) no data
-  datagram arrived unasked or of the wrong shape, and (c) no accepted data reply had the
-  same bytes, within the last ``late_window_s``. Otherwise a copy of an earlier reply may
-  still be in flight or may be this one: the reply completes the period (the link is
-  alive) but the period is not fresh and the suspicious event restarts the window.
+* no retries (``max_retries`` applies with message ids only);
+* **read slots**: a data read (0xD0) is sent only ``late_window_s`` after the previous
+  data read was sent and after any anomaly (a read that went unanswered, a data
+  datagram that arrived unasked or of the wrong shape), and at most one per period,
+  alternately force and position. The settings writes and the force offset go every
+  period (their status replies have another shape);
+* a period is fresh when its position read completes a force/position pair with no
+  anomaly since the force read; all other periods are stale but complete (the link is
+  alive, so they do not count toward link loss). The lock-step server then steps only
+  on those position reads.
 
-It assumes that no copy of a reply arrives more than ``late_window_s`` after its request
-(default ``max(0.01, 10 timeout_s)``); a reply later than that can still be
-misattributed. A lever at rest that reads bit-identical values reads stale in this mode.
-Over TCP (ordered, no loss or duplicates) replies are matched in order instead. **Use
-message ids.** A client and a server that disagree about the option fail at
+It assumes that no copy of a request or reply arrives more than ``late_window_s`` after
+the request was sent (default ``max(0.01, 10 timeout_s)``: at 1 kHz, one fresh
+measurement per ~20 ms at most, its force up to ``late_window_s`` older than its
+position). Over TCP (ordered, no loss or duplicates) replies are matched in order
+instead, every period. **Use message ids.**
+
+A client and a server that disagree about the option fail at
 :meth:`~Cls2SimBackend.reset` with :class:`MessageIdMismatchError` saying which side to
 change (``message_id=`` here, ``--no-message-id`` on ``cls-env serve``).
 
 Re-assert and the CLS's watchdog
 --------------------------------
 Every ``reassert_periods`` periods (default 1000, 1 s at 1 kHz) and in the first period
-after a host pause of ``pause_reassert_s`` or more (default 0.1 s), the period re-sends
-the overrides, autopilot off and the full settings, so that a setting changed by someone
-else (or reset by the CLS's watchdog) is corrected within the interval. The protocol has
+after a host pause of ``pause_reassert_s`` or more (default 0.1 s), the client re-sends
+the state query, the overrides, autopilot off and the full settings, one request per
+period on top of the usual ones (all within ~12 periods; a period keeps its size and its
+deadline), so that a setting changed by someone else (or reset by the CLS's watchdog) is
+corrected within the interval. The protocol has
 no settings read, so the settings cannot be read back; what can be checked is checked:
 
 * the axis state, by the 0xCD query (command :data:`STATE_QUERY`, a project-server
@@ -481,13 +489,14 @@ class Cls2SimBackend:
         self._last_end: float | None = None
         self._probe_ok = True
         self._refused = False
+        self._reassert_q: deque[tuple[str, Any]] = deque()
         # without message ids (UDP): accepted data replies of the late window, and until
         # when no data reply is provable
         self._noid_udp = not self.message_id and transport == "udp"
-        self._recent: dict[bytes, tuple[float, Any]] = {}  # bytes -> (accepted at, kind)
-        self._recent_q: deque[tuple[float, bytes]] = deque()
-        self._suspect = False  # an extra datagram was seen since reset
-        self._untrusted_until = -math.inf
+        # (module doc, "Reply matching"): when the next data read may be sent, the force
+        # of the last read slot, and which read is next
+        self._read_ok_at = -math.inf
+        self._noid_force: float | None = None
         self._trusted = True
 
     # ------------------------------------------------------------------ lifecycle
@@ -590,16 +599,15 @@ class Cls2SimBackend:
         self._pending.clear()
         self._answered.clear()
         self._sent_values.clear()
-        self._recent.clear()
-        self._recent_q.clear()
-        self._suspect = False
-        self._untrusted_until = -math.inf
+        self._read_ok_at = -math.inf
+        self._noid_force = None
         self._period = 0
         self._last_reassert = 0
         self._last_end = None
         self._lost_run = 0
         self._lost_link = False
         self._probe_ok = True
+        self._reassert_q.clear()
         self._last = None
         budget = self.connect_timeout_s
         self._connecting = True
@@ -633,7 +641,7 @@ class Cls2SimBackend:
             pos = self._checked_read(DATA.position, budget)
         finally:
             self._connecting = False
-        self._untrusted_until = -math.inf  # start-up replies are not measurements
+        self._read_ok_at = time.monotonic() + self.late_window_s  # no copy of them in flight
         self._last = self._measurement(pos, force, 0.0)
         self._last_end = time.perf_counter()
         return self._last
@@ -764,18 +772,30 @@ class Cls2SimBackend:
         log.warning("CLS2Sim %s:%d: %s", self.host, self.port, message)
 
     def _period_requests(self, writes: list[tuple[codec.ItemSpec, Any]], reassert: bool) -> list[_Req]:
-        """The period's requests in order: [state query, overrides, autopilot off,] the
-        settings to send, the force offset, then the force read and the position read."""
+        """The period's requests in order: [one re-assert request,] the settings to send,
+        the force offset, then the force read and the position read.
+
+        A re-assert queues the state query, the overrides, autopilot off and every setting;
+        one of them goes with each period (a period keeps its size, so the re-assert costs
+        no deadline), the whole set within ~12 periods."""
         mask = self._mask
         table = self._table
         offset_id = table.force_offset.id
         sent = self._sent_values
         reqs: list[_Req] = []
+        q = self._reassert_q
         if reassert:
             self._last_reassert = self._period
             self.stats.reasserts += 1
-            sent.clear()  # send every setting
-            if self.state_probe and self._probe_ok:
+            q.clear()
+            if self.state_probe and self._probe_ok and not self._noid_udp:
+                q.append(("probe", None))
+            q.extend(("override", name) for name in self.overrides)
+            q.append(("autopilot", None))
+            q.extend(("setting", spec.id) for spec, _ in writes if spec.id != offset_id)
+        if q:
+            kind, what = q.popleft()
+            if kind == "probe":
                 reqs.append(
                     _Req(
                         lambda k: codec.pack_state_control(mask, STATE_QUERY, msg_id=k),
@@ -783,16 +803,19 @@ class Cls2SimBackend:
                         self._on_state,
                     )
                 )
-            for name in self.overrides:
-                oid = OVERRIDES.by_name(name).id
+            elif kind == "override":
+                oid = OVERRIDES.by_name(what).id
                 reqs.append(
                     _Req(
                         lambda k, oid=oid: codec.pack_override(mask, oid, msg_id=k),
                         self._parse_status,
-                        lambda r, n=name: self._on_status(r, f"override {n}"),
+                        lambda r, n=what: self._on_status(r, f"override {n}"),
                     )
                 )
-            writes = [(table.autopilot_enable, 0), *writes]
+            elif kind == "autopilot":
+                writes = [(table.autopilot_enable, 0), *writes]
+            else:
+                sent.pop(what, None)  # sent again below
         for spec, value in writes:
             if spec.id != offset_id and sent.get(spec.id) == value:
                 continue
@@ -850,6 +873,8 @@ class Cls2SimBackend:
         return codec.parse_state_reply(buf, message_id=self.message_id)
 
     def _run_sequential(self, reqs: list[_Req], deadline: float) -> tuple[float, float]:
+        if self._noid_udp:
+            return self._run_noid(reqs, deadline)
         values = []
         for r in reqs:
             reply = self._transact(r.build, r.parse, deadline)
@@ -857,6 +882,30 @@ class Cls2SimBackend:
             if v is not None:
                 values.append(v)
         return values[0], values[1]
+
+    def _run_noid(self, reqs: list[_Req], deadline: float) -> tuple[float, float]:
+        """UDP without ids: the writes, then at most one data read, in a read slot only,
+        alternately force and position; fresh when a position completes a pair."""
+        *writes, read_force, read_pos = reqs
+        for r in writes:
+            r.done(self._transact(r.build, r.parse, deadline))
+        self._drain()
+        now = time.monotonic()
+        if now < self._read_ok_at:
+            self._trusted = False  # no read this period: the link is fine, the values old
+            return 0.0, 0.0
+        self._read_ok_at = now + self.late_window_s
+        pair = self._noid_force
+        r = read_force if pair is None else read_pos
+        value = r.done(self._transact(r.build, r.parse, deadline))
+        if not self._trusted:  # an anomaly while waiting
+            return 0.0, 0.0
+        if pair is None:
+            self._noid_force = value
+            self._trusted = False
+            return 0.0, 0.0
+        self._noid_force = None
+        return pair, value
 
     def _wait_for_period(self) -> None:
         """Sleep, then spin, until this period's start on the absolute schedule."""
@@ -1064,7 +1113,6 @@ class Cls2SimBackend:
                 raise Cls2SimParseError(f"data {spec.name} value {value!r} is not finite")
             return r
 
-        parse.kind = spec.id  # type: ignore[attr-defined]  # the no-id rule compares kinds
         return parse
 
     def _read(self, spec: codec.ItemSpec, deadline: float) -> float:
@@ -1167,8 +1215,8 @@ class Cls2SimBackend:
         entry.given_up = True
         self.stats.lost += 1
         if self._noid_udp:
-            self._pending.clear()  # not matched by order over UDP
-            self._quarantine()  # its reply may still come
+            if parse != self._parse_status:
+                self._anomaly()  # its reply may still come and look like a data reply
         raise _Timeout
 
     def _sendto(self, payload: bytes) -> None:
@@ -1323,53 +1371,29 @@ class Cls2SimBackend:
                     "(the default), or start the server with --no-message-id"
                 )
 
-    def _quarantine(self) -> None:
-        """Without ids: no data reply is provable for the next ``late_window_s``."""
-        self._untrusted_until = time.monotonic() + self.late_window_s
+    def _anomaly(self) -> None:
+        """Without ids: something may be in flight; no data read for ``late_window_s``."""
+        self._read_ok_at = time.monotonic() + self.late_window_s
+        self._noid_force = None
+        self._trusted = False
 
     def _classify_noid(self, data: bytes, current: _Pending | None) -> Any:
         """UDP without ids (module doc, "Reply matching"): ``current`` is the one request
-        outstanding (None while draining)."""
+        outstanding (None while draining). Data replies come only in a read slot, when no
+        copy of an earlier one can be in flight; any other data datagram is an anomaly."""
         status_shaped = len(data) == _STATUS_REPLY_LEN
         if current is None:
             self.stats.dropped_stale += 1  # unasked: a duplicate or a late reply
             if not status_shaped:
-                self._suspect = True
-                if data not in self._recent:
-                    self._quarantine()  # a late reply: more may be in flight
+                self._anomaly()
             return None
         try:
-            reply = current.parse(data)
+            return current.parse(data)
         except Cls2SimParseError:
             self._count_unmatched(data)
             if not status_shaped:
-                self._suspect = True
-                self._quarantine()
+                self._anomaly()
             return None
-        if not status_shaped:
-            now = time.monotonic()
-            kind = getattr(current.parse, "kind", None)
-            seen = self._recent.get(data)
-            if seen is not None:
-                # the same bytes as an accepted reply (of this read or another, which looks
-                # the same): a copy of it, or this answer with the same value; either way the
-                # real answer may still be in flight. Not provable.
-                self.stats.untrusted += 1
-                self._trusted = False
-                self._quarantine()
-            elif now < self._untrusted_until:
-                self.stats.untrusted += 1
-                self._trusted = False
-            q = self._recent_q
-            horizon = now - self.late_window_s
-            while q and q[0][0] < horizon:
-                t_old, old = q.popleft()
-                got = self._recent.get(old)
-                if got is not None and got[0] == t_old:
-                    del self._recent[old]
-            self._recent[data] = (now, kind)
-            q.append((now, data))
-        return reply
 
     def _count_unmatched(self, data: bytes) -> None:
         try:

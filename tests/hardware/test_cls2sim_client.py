@@ -249,6 +249,10 @@ def test_replies_delayed_past_the_timeout_are_stale_counted_late_and_never_fresh
     srv.faults.delay_s = 0.0
     time.sleep(0.05)  # all delayed replies are now queued at the client
     ms = [c.exchange(push) for _ in range(20)]
+    for _ in range(200):  # without ids a fresh period needs two clean read slots
+        if ms[-1].fresh:
+            break
+        ms.append(c.exchange(push))
     if message_id:
         assert c.stats.late >= 5  # every delayed reply was recognised as late ...
     assert c.stats.dropped_stale >= max(c.stats.late, 5)
@@ -276,22 +280,26 @@ def test_duplicated_replies_with_message_ids_are_dropped_and_never_applied(mid_s
 
 def test_duplicated_replies_without_message_ids_are_never_taken_for_another_answer(noid_server):
     """Without ids a duplicate has the shape of the next read's reply: the client takes
-    no value it cannot prove (module doc), so every fresh period carries the server's
-    truth, and the duplicates are counted."""
+    no value it cannot prove (module doc, read slots). With every reply doubled nothing is
+    provable, yet the link is alive (no lost period); once the duplicates stop, fresh
+    periods carry the server's truth again."""
     srv = noid_server
     c = client(srv.port, message_id=False, late_window_s=0.005)
     c.reset()
     srv.faults.duplicate = True
-    ms = []
-    for i in range(300):
-        m = c.exchange(Commands(force_offset_Nm=2.0 + (i % 5)))
-        ms.append(m)
+    ms = [c.exchange(Commands(force_offset_Nm=2.0 + (i % 5))) for i in range(300)]
+    assert not any(m.fresh for m in ms)
+    assert c.stats.lost == 0 and c.stats.lost_periods == 0  # every period completed
+    assert sum(m.stale_replies for m in ms) >= 20  # the extra copies, counted per exchange
+    assert c.stats.stale_periods == 300
+    srv.faults.duplicate = False
+    fresh = 0
+    for _ in range(300):
+        m = c.exchange(Commands(force_offset_Nm=1.0))
         if m.fresh:
+            fresh += 1
             assert m.hinge_angle_rad == pytest.approx(srv.measurement.hinge_angle_rad, rel=1e-6)
-    assert c.stats.lost == 0  # every period completed: the link is fine
-    assert sum(m.fresh for m in ms) >= 30  # and some are provable
-    assert sum(m.stale_replies for m in ms) >= 300  # the extra copies, counted per exchange
-    assert c.stats.stale_periods == sum(not m.fresh for m in ms)
+    assert fresh >= 10
     c.close()
 
 
