@@ -63,8 +63,10 @@ of a *successful write* (0xCE settings, 0xCD state command other than 0, 0xCF pr
 0xD1 override, 0xAF/0xAE external control) owns the axis; there is no explicit claim in
 the protocol. Writes from any other sender get status 0x05 (external control: no reply)
 and are logged once per sender; reads from others are answered but neither feed the
-watchdog nor advance lock-step. Before any owner exists, reads are answered and step
-lock-step but arm nothing. Ownership is released when the owner's watchdog trips, or at
+watchdog nor advance lock-step; while there is no owner (before the first write, after
+a trip) reads are answered and advance nothing, so a lock-step client writes before it
+reads (:class:`~hardware.cls2sim.client.Cls2SimBackend` does: its period starts with the
+force-offset write). Ownership is released when the owner's watchdog trips, or at
 once when the owner's TCP connection closes (the axis is then made safe as below); the
 next sender to write becomes the owner, so a restarted host takes over after at most
 ``watchdog_s``. With ``watchdog_s=0`` ownership is kept until a TCP close.
@@ -1217,9 +1219,9 @@ class Cls2SimServer:
             )
             if is_write and owner is not None and sender != owner:
                 return self._refuse(req, sender, msg_id)
-            # No owner yet: reads are answered (and step lock-step: nobody's run to disturb)
-            # but arm nothing; the first successful write makes its sender the owner.
-            feed = owner is None or sender == owner
+            # No owner: reads are answered but step nothing and arm nothing; the first
+            # successful write makes its sender the owner (a write steps nothing either).
+            feed = owner is not None and sender == owner
             try:
                 reply = self._dispatch(req, feed)
             except _Reject as r:

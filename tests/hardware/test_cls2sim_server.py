@@ -221,6 +221,7 @@ def test_lockstep_advances_exactly_one_period_per_position_read():
 
 def test_lockstep_position_read_retry_with_same_message_id_does_not_step_twice():
     srv = lever_server(message_id=True)
+    srv.handle(write(8, "force_offset", 0, msg_id=6))  # the owner's reads step (module doc)
     steps0 = srv.backend.steps
     a = srv.handle(codec.pack_data_read(8, 0x11, msg_id=7))
     b = srv.handle(codec.pack_data_read(8, 0x11, msg_id=7))

@@ -135,6 +135,19 @@ def test_a_second_client_cannot_take_the_lever_and_changes_nothing(caplog):
             other.close()
 
 
+def test_without_an_owner_position_reads_step_nothing():
+    srv = server(watchdog_s=0, message_id=True)
+    steps0 = srv.backend.steps
+    for k in range(5):
+        srv.handle(codec.pack_data_read(8, 0x11, msg_id=101 + k), ("127.0.0.1", 40001))
+    assert srv.backend.steps == steps0 and srv.owner is None
+    fo = SETTINGS.force_offset.id
+    srv.handle(codec.pack_settings_write(8, fo, 0, msg_id=200), ("127.0.0.1", 40002))
+    srv.handle(codec.pack_data_read(8, 0x11, msg_id=201), ("127.0.0.1", 40002))
+    srv.handle(codec.pack_data_read(8, 0x11, msg_id=106), ("127.0.0.1", 40001))
+    assert srv.backend.steps == steps0 + 1  # only the owner's read
+
+
 def test_a_bystander_reading_keeps_no_abandoned_offset_alive_and_the_lever_returns_to_trim(caplog):
     with server(stiff_lever, lockstep=False, watchdog_s=0.5) as srv:
         owner, reader = Client(srv), Client(srv)
