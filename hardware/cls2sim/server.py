@@ -405,8 +405,8 @@ class ServerConfig:
             "message-id replies: length counts the id; external replies "
             + ("carry" if self.external_reply_has_id else "omit")
             + " the id",
-            "state control 1 init / 2 stop / 3 fault reset; states 0 off, 1 init, 2 ready, "
-            f"3 fault; temperature {self.temperature_C} C",
+            "state control 0 query / 1 init / 2 stop / 3 fault reset; states 0 off, 1 init, "
+            f"2 ready, 3 fault, 4 watchdog tripped; temperature {self.temperature_C} C",
             "lock-step: one control period per 0x11 position read"
             if self.lockstep
             else "real time: absolute schedule at the control period",
@@ -631,7 +631,9 @@ class Cls2SimServer:
             if e.errno == errno.EADDRINUSE:
                 hint = "the port is in use; use port 0 for an ephemeral port"
             elif family == socket.AF_INET6:
-                hint = "is IPv6 enabled on this machine (an ::1 loopback)?"
+                hint = (
+                    "--host must be an address of this machine (::1 is the IPv6 loopback, if IPv6 is enabled)"
+                )
             else:
                 hint = "--host must be an address of this machine"
             raise OSError(f"cannot bind {where}: {e}; {hint}") from e
@@ -1788,7 +1790,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         watchdog_s=a.watchdog,
         transport=a.transport,
     )
-    Cls2SimServer(cfg, backend_factory=EmulatorFactory(overrides)).serve_forever()
+    srv = Cls2SimServer(cfg, backend_factory=EmulatorFactory(overrides))
+    try:
+        srv.start()
+    except OSError as e:  # cannot bind: one line, not a traceback
+        p.exit(2, f"{p.prog}: error: {e}\n")
+    srv.serve_forever()
     return 0
 
 

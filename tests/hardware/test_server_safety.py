@@ -367,7 +367,8 @@ def test_a_framing_mismatch_is_visible_in_the_first_reply():
 
 def test_serve_defaults_to_message_ids_and_accepts_both_spellings(monkeypatch):
     seen = []
-    monkeypatch.setattr(Cls2SimServer, "serve_forever", lambda self: seen.append(self.config.message_id))
+    monkeypatch.setattr(Cls2SimServer, "start", lambda self: seen.append(self.config.message_id) or self)
+    monkeypatch.setattr(Cls2SimServer, "serve_forever", lambda self: None)
     assert ServerConfig().message_id is True
     for argv, want in [([], True), (["--message-id"], True), (["--no-message-id"], False)]:
         assert main(["serve", "--port", "0", *argv]) == 0
