@@ -486,3 +486,22 @@ def test_ipv6_loopback_serves(transport):
                 assert codec.parse_data_reply(rep, 0x11, message_id=True).status == STATUS_OK
             finally:
                 s.close()
+
+
+# ------------------------------------------------------------------------ external control
+
+
+def test_external_control_forces_are_range_checked_and_guarded_by_the_watchdog():
+    srv = server(mode="external", external_collective_active=True, watchdog_s=0.5, message_id=False)
+    peak_units = units(srv.peak_torque_Nm)
+    before = srv.snapshot()
+    assert srv.handle(codec.pack_external([0, 0, 0, peak_units + 10])) is None  # no status byte
+    assert srv.snapshot() == before and srv.counters["dropped_out_of_range"] == 1
+    rep = srv.handle(codec.pack_external([0, 0, 0, units(5.0)]))
+    assert codec.parse_external_reply(rep).command == 0xAF
+    assert srv.commands.force_offset_Nm == pytest.approx(5.0)
+    with srv._lock:  # the owner has been silent for 1 s
+        srv._check_watchdog(time.monotonic() + 1.0)
+    c = srv.commands
+    assert c.force_offset_Nm == 0.0 and c.move_back and srv.owner is None
+    assert srv.snapshot()["axis_state"] == AXIS_STATE_WATCHDOG
