@@ -698,10 +698,16 @@ class Cls2SimBackend:
                 f"host paused {gap:.3g} s between exchanges, at least the CLS's watchdog time "
                 f"{self.server_watchdog_s} s: the force offset was probably zeroed; re-asserting"
             )
+        window = self.timeout_s
         if self.pace:
             self._wait_for_period()
+            if window <= self.control_period_s:
+                # end by the next period's start, so that lost periods keep the rate (and
+                # link_loss_periods stays that many control periods of wall time)
+                assert self._next_start is not None
+                window = min(window, self._next_start - time.perf_counter() - 5e-5)
         t0 = time.monotonic()
-        deadline = t0 + self.timeout_s
+        deadline = t0 + window
         self._period += 1
         s.exchanges += 1
         base = (s.dropped_stale + s.dropped_foreign + s.untrusted, s.lost, s.retries)
@@ -738,7 +744,7 @@ class Cls2SimBackend:
             if self._lost_run >= self.link_loss_periods:
                 self._lost_link = True
                 if self.safe_on_link_loss:
-                    self._send_safe()
+                    self._send_safe(self.safe_timeout_s / 4)  # the link is down: short waits
                 why = (
                     "another sender owns the axis (writes refused with status 0x05)"
                     if self._refused
@@ -813,6 +819,7 @@ class Cls2SimBackend:
                     )
                 )
             elif kind == "autopilot":
+                sent.pop(table.autopilot_enable.id, None)
                 writes = [(table.autopilot_enable, 0), *writes]
             else:
                 sent.pop(what, None)  # sent again below
@@ -1154,9 +1161,9 @@ class Cls2SimBackend:
             + (" and the Message Identifier option on?" if self.message_id else "?")
         )
 
-    def _send_safe(self) -> None:
+    def _send_safe(self, wait_s: float | None = None) -> None:
         """Best effort: force offset 0 and autopilot off, one request each, waiting at most
-        ``safe_timeout_s`` for each reply; never raises."""
+        ``wait_s`` (default ``safe_timeout_s``) for each reply; never raises."""
         if self._sock is None or self._server_addr is None:
             return
         t = self._table
@@ -1167,7 +1174,7 @@ class Cls2SimBackend:
                         self._mask, s.id, 0, msg_id=k, table=self._table
                     ),
                     self._parse_status,
-                    time.monotonic() + self.safe_timeout_s,
+                    time.monotonic() + (self.safe_timeout_s if wait_s is None else wait_s),
                 )
             except _Timeout:
                 pass
