@@ -705,7 +705,7 @@ class Cls2SimBackend:
                 # end by the next period's start, so that lost periods keep the rate (and
                 # link_loss_periods stays that many control periods of wall time)
                 assert self._next_start is not None
-                window = min(window, self._next_start - time.perf_counter() - 5e-5)
+                window = max(min(window, self._next_start - time.perf_counter() - 5e-5), window / 2)
         t0 = time.monotonic()
         deadline = t0 + window
         self._period += 1
