@@ -305,3 +305,22 @@ def test_another_owner_is_refused_and_reported():
         a.close()
     finally:
         srv.stop()
+
+
+def test_two_lost_periods_far_apart_are_two_lost_periods():
+    """The old client timed link loss from the first lost period: two lost periods 0.3 s
+    apart (an agent training between steps) raised LinkLostError after ~2 ms of outage."""
+    srv = lever_server()
+    try:
+        c = client(srv.port, timeout_s=0.001, server_watchdog_s=0)
+        c.reset()
+        c.exchange(Commands())
+        srv.faults.mute = True
+        assert not c.exchange(Commands()).fresh
+        time.sleep(0.3)
+        assert not c.exchange(Commands()).fresh
+        assert c.stats.lost_periods == 2 and c._lost_run == 2
+        srv.faults.mute = False
+        c.close()
+    finally:
+        srv.stop()
