@@ -127,3 +127,55 @@ def test_udp_env_estimates_its_gravity_table_when_none_is_given(server):
     *_, info = env.step({"grip_force": np.array([0.05], np.float32), "ftr": 0, "ptr": 0, "trim": 0})
     assert info["measurement_fresh"] == 1.0
     env.close()
+
+
+def test_udp_env_counts_every_stale_period_through_a_hostile_link():
+    """Through a loopback proxy with 10 % duplication, 10 % reordering, 5 % drops and 1 ms
+    jitter: every period of every step that had no fresh measurement is in the step's info
+    (summed over its 10 periods, not the last one only), the injected pilot force passes
+    the host's force envelope, and the link is never declared lost."""
+    from hardware.cls2sim.testing import FaultProxy, ProxyFaults
+
+    srv = Cls2SimServer(
+        ServerConfig(port=0, lockstep=True, message_id=True, watchdog_s=0.0), backend_factory=quiet_factory
+    ).start()
+    proxy = FaultProxy(
+        srv.port, ProxyFaults(drop=0.05, duplicate=0.10, reorder=0.10, jitter_s=0.001), seed=3, max_seconds=60
+    ).start()
+    try:
+        opts = {
+            "host": "127.0.0.1",
+            "port": proxy.port,
+            "message_id": True,
+            "timeout_s": 0.003,
+            "pace": False,
+        }
+        env = gym.make(
+            "CLSCollectiveUDP-v0", backend_options=opts, gravity_table=_gravity_table_for(EmulatorConfig()),
+            record=True, gust_intensity=0.0,
+        )  # fmt: skip
+        u = env.unwrapped
+        for attempt in range(40):  # the start-up handshake goes through the faults too
+            try:
+                env.reset(seed=0, options={"lever_position_m": 0.0})
+                break
+            except Exception:
+                if attempt == 39:
+                    raise
+        before = u.backend.stats.stale_periods
+        stale = lost = 0
+        actions = _actions(300)
+        for a in actions:
+            _, _, _, _, info = env.step(a)
+            stale += info["stale_periods"]
+            lost += info["lost_periods"]
+            assert info["grip_force_applied_N"] <= 40.0  # the default envelope's force limit
+        assert stale == u.backend.stats.stale_periods - before
+        assert stale > 30  # the faults did make stale periods (about 10 % of 3000)
+        assert lost <= stale
+        rec = u.recorded_arrays()
+        assert int(np.sum(rec["measurement_fresh"] < 0.5)) == stale
+        env.close()
+    finally:
+        proxy.stop()
+        srv.stop()
