@@ -1442,11 +1442,21 @@ class Cls2SimBackend:
 
 def _check_wire_ranges(wired: list[tuple[codec.ItemSpec, Any]]) -> None:
     """Wire values against the ranges the protocol documents (codec): normalised trim in
-    [-1, 1], flags 0/1, UInt16 settings in 0..65535, Float settings finite and >= 0."""
+    [-1, 1], the published ranges of scale (0..1000), friction (0 or 20..65535 units) and the
+    damping halves (codec.DAMPING_VALUE_MIN..MAX), flags 0/1, other UInt16 settings in
+    0..65535, other Float settings finite and >= 0 -- the same table the server enforces."""
     for spec, v in wired:
         name = spec.name
         if name == "trim_position":
             ok, rng = -1.0 <= v <= 1.0, "[-1, 1] (normalised)"
+        elif name == "force_scale":
+            ok, rng = 0 <= v <= codec.SCALE_UNITS_MAX, f"0..{codec.SCALE_UNITS_MAX}"
+        elif name == "friction":
+            lo, hi = codec.FRICTION_UNITS_MIN, codec.FRICTION_UNITS_MAX
+            ok, rng = v == 0 or lo <= v <= hi, f"0 or {lo}..{hi} (internal units)"
+        elif name in ("damping_numerator", "damping_denominator"):
+            lo, hi = codec.DAMPING_VALUE_MIN, codec.DAMPING_VALUE_MAX
+            ok, rng = math.isfinite(v) and lo <= v <= hi, f"[{lo:g}, {hi:g}]"
         elif spec.fmt == "B":
             ok, rng = v in (0, 1), "0 or 1"
         elif spec.fmt == "H":

@@ -331,6 +331,15 @@ STATUS_OK = 0x00
 #: Error statuses of the project's emulator server (project conventions, [UNKNOWN] on a
 #: real CLS2Sim, configurable in ``ServerConfig``): unknown command / sub-ID / bad length.
 STATUS_UNKNOWN = 0x02
+#: Published ranges of the settings a host writes (vendor manual figures as far as known,
+#: else a project choice; hardware.cls2sim.server "Range checks"): the server refuses and the
+#: client does not send anything outside them.
+SCALE_UNITS_MAX = 1000
+FRICTION_UNITS_MIN = 20
+FRICTION_UNITS_MAX = 0xFFFF
+DAMPING_VALUE_MIN = 1e-3
+DAMPING_VALUE_MAX = 1e3
+
 #: Bad axis mask, value outside its published range, or not allowed in this state.
 STATUS_BAD_VALUE = 0x04
 #: A write (0xCE, 0xCD, 0xCF, 0xD1) from a sender that does not own the axis: another

@@ -201,13 +201,12 @@ STATE_CMD_FAULT_RESET = 3
 #: sender may send it, it is a read.
 STATE_CMD_QUERY = 0
 
-#: Published ranges (vendor manual figures as far as the repo has them, else a project
-#: choice; see the module doc, "Range checks").
-SCALE_UNITS_MAX = 1000
-FRICTION_UNITS_MIN = 20
-FRICTION_UNITS_MAX = 0xFFFF
-DAMPING_VALUE_MIN = 1e-3
-DAMPING_VALUE_MAX = 1e3
+#: Published ranges: one table in the codec, shared with the client (module doc, "Range checks").
+SCALE_UNITS_MAX = codec.SCALE_UNITS_MAX
+FRICTION_UNITS_MIN = codec.FRICTION_UNITS_MIN
+FRICTION_UNITS_MAX = codec.FRICTION_UNITS_MAX
+DAMPING_VALUE_MIN = codec.DAMPING_VALUE_MIN
+DAMPING_VALUE_MAX = codec.DAMPING_VALUE_MAX
 
 #: Default TCP output-buffer cap per client, bytes: a client that lets more replies pile
 #: up (it does not read) is disconnected.

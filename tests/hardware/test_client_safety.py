@@ -324,3 +324,19 @@ def test_two_lost_periods_far_apart_are_two_lost_periods():
         c.close()
     finally:
         srv.stop()
+
+
+def test_client_wire_ranges_are_the_servers_published_ones():
+    from hardware.cls2sim import codec
+    from hardware.cls2sim.client import _check_wire_ranges
+
+    t = codec.SETTINGS
+    for spec, v in ((t.by_name("force_scale"), 1001), (t.by_name("friction"), 5)):
+        with pytest.raises(ValueError, match="outside its range"):
+            _check_wire_ranges([(spec, v)])
+    _check_wire_ranges(
+        [(t.by_name("force_scale"), 999), (t.by_name("friction"), 0), (t.by_name("friction"), 20)]
+    )
+    num = t.by_name("damping_numerator")
+    with pytest.raises(ValueError, match="outside its range"):
+        _check_wire_ranges([(num, 1e9)])
