@@ -42,11 +42,19 @@ def main(argv: list[str] | None = None) -> int:
         return int(importlib.import_module(_PASS_THROUGH[argv[0]]).main(argv[1:]) or 0)
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command is None:
-        from . import default
+    from hardware.backend import BackendError
 
-        return default.run()
-    return int(args.func(args) or 0)
+    try:
+        if args.command is None:
+            from . import default
+
+            return default.run()
+        return int(args.func(args) or 0)
+    except BackendError as exc:
+        # a link that cannot be used (no CLS2Sim there, message ids that disagree, the link
+        # lost): one line, not a traceback; the backend has already made the axis safe
+        print(f"cls-env {args.command or 'fly'}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -27,3 +27,15 @@ def test_every_subcommand_is_registered():
     text = build_parser().format_help()
     for cmd in ("demo", "fly", "spec", "serve", "identify", "bench-loop", "qualify", "tune"):
         assert cmd in text, cmd
+
+
+def test_a_link_that_cannot_be_used_is_one_line_and_exit_2(capsys):
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a port nothing answers on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        rc = main(["fly", "--backend", "udp", "--port", str(port), "--pilot", "sweep"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("cls-env fly: error:"), err
+    assert "Message Identifier" in err[0]  # says what to check
