@@ -27,7 +27,7 @@ def server_port():
 
 def test_udp_full_exchange_latency(benchmark, server_port):
     client = Cls2SimBackend(
-        "127.0.0.1", server_port, damping_ids=DEFAULT_DAMPING_IDS, message_id=False, timeout_s=0.05
+        "127.0.0.1", server_port, damping_ids=DEFAULT_DAMPING_IDS, timeout_s=0.05
     )
     client.reset()
     cmd = Commands(trim_rad=0.01, force_offset_Nm=0.5)

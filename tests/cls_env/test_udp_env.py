@@ -179,3 +179,38 @@ def test_udp_env_counts_every_stale_period_through_a_hostile_link():
     finally:
         proxy.stop()
         srv.stop()
+
+
+def test_a_host_pause_trips_the_watchdog_which_info_reports_and_the_env_flies_on():
+    """An agent that trains between steps for longer than the server's watchdog: the trip
+    is by design; the next step reports it in info, the client re-asserts its settings and
+    the episode goes on with fresh measurements."""
+    import time
+
+    srv = Cls2SimServer(
+        ServerConfig(port=0, lockstep=True, message_id=True, watchdog_s=0.5), backend_factory=quiet_factory
+    ).start()
+    try:
+        opts = {"host": "127.0.0.1", "port": srv.port, "timeout_s": 0.5, "pace": False}
+        env = gym.make(
+            "CLSCollectiveUDP-v0", backend_options=opts, gravity_table=_gravity_table_for(EmulatorConfig()),
+            gust_intensity=0.0,
+        )  # fmt: skip
+        env.reset(seed=0, options={"lever_position_m": 0.0})
+        a = {"grip_force": np.array([0.05], np.float32), "ftr": 0, "ptr": 0, "trim": 0}
+        for _ in range(20):
+            _, _, _, _, info = env.step(a)
+        assert info["link_alarms"] == 0
+        time.sleep(0.7)  # the host is away longer than the 0.5 s watchdog
+        alarms, messages = 0, []
+        for _ in range(30):
+            _, _, _, _, info = env.step(a)
+            alarms += info["link_alarms"]
+            if info["link_alarms"]:
+                messages.append(info["link_alarm"])
+        assert alarms > 0 and any(messages), messages
+        assert info["stale_periods"] == 0 and info["measurement_fresh"] == 1.0  # flying on
+        assert srv.owner is not None  # the client took the axis back
+        env.close()
+    finally:
+        srv.stop()
