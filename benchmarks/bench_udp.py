@@ -2,7 +2,8 @@
 
 One exchange = force-offset write + force read (0x21) + position read (0x11), the
 period's minimum; the server runs the real emulator in lock-step in its own process,
-so the figure includes one emulator control period. With ``--benchmark-enable`` the
+so the figure includes one emulator control period. The client is unpaced (a paced client
+waits for its period slot, and the figure would be the period itself: 1 ms). With ``--benchmark-enable`` the
 p50 must fit the 1 ms control period; p50/p99 are recorded in ``extra_info``.
 Without it (the default addopts) the body still runs and checks the exchange works.
 """
@@ -27,7 +28,7 @@ def server_port():
 
 def test_udp_full_exchange_latency(benchmark, server_port):
     client = Cls2SimBackend(
-        "127.0.0.1", server_port, damping_ids=DEFAULT_DAMPING_IDS, timeout_s=0.05
+        "127.0.0.1", server_port, damping_ids=DEFAULT_DAMPING_IDS, timeout_s=0.05, pace=False
     )
     client.reset()
     cmd = Commands(trim_rad=0.01, force_offset_Nm=0.5)
