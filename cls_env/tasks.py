@@ -57,6 +57,7 @@ from enum import IntEnum
 from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "FT_TO_M",
@@ -75,6 +76,7 @@ __all__ = [
     "cosine_blend",
     "RewardOptions",
     "StepReward",
+    "step_reward",
 ]
 
 FT_TO_M = 0.3048
@@ -967,6 +969,52 @@ def _weight(name: str, value: Any, positive: bool = False) -> float:
     return float(value)
 
 
+def step_reward(
+    rp: tuple,
+    height_m: float,
+    href_m: float,
+    climb_ref_mps: float,
+    climb_rate_mps: float,
+    grip_N: float,
+    force_filtered_N: float,
+    reference_force_N: float,
+    band_N: float,
+    terminated: bool,
+    steps_done: int,
+) -> float:
+    """One step's reward from :attr:`StepReward.params` ``rp`` (plain float arithmetic: the
+    env calls it as Python, the vector env compiled, :data:`step_reward_compiled`)."""
+    cap = rp[0]
+    e = (height_m - href_m) * rp[1]
+    r = rp[5] * min(e * e, cap)
+    if rp[6] != 0.0:
+        ew = (climb_ref_mps - climb_rate_mps) * rp[2]
+        r += rp[6] * min(ew * ew, cap)
+    if rp[7] != 0.0:
+        ef = grip_N * rp[3]
+        r += rp[7] * min(ef * ef, 1.0)
+    if rp[8] != 0.0:
+        eq = max(abs(force_filtered_N - reference_force_N) - band_N, 0.0) * rp[4]
+        r += rp[8] * min(eq * eq, cap)
+    if terminated:
+        if rp[10] != 0.0:  # "remaining": the cap for this step and every step left
+            return -rp[9] * (max(rp[12] - steps_done, 0.0) + 1.0)
+        return -r - rp[11]
+    return -r
+
+
+#: :func:`step_reward` compiled (the vector env's rows; the same source, the same numbers)
+step_reward_compiled = njit(cache=True, fastmath=False)(step_reward)
+
+
+@njit(cache=True, fastmath=False)
+def _step_rewards(rp, h, href, wref, w, grip, ff, fr, band, term, k, out):
+    for i in range(out.shape[0]):
+        out[i] = step_reward_compiled(
+            rp, h[i], href[i], wref[i], w[i], grip[i], ff[i], fr[i], band[i], term[i], k[i]
+        )
+
+
 class StepReward:
     """The step reward of one task, for scalars (the env) and rows (the vector env).
 
@@ -1009,6 +1057,12 @@ class StepReward:
         self._fixed = 0.0 if self._remaining else float(o.termination_penalty)
         low = -self.step_cap * self.n_steps - self._fixed
         self.return_range = (low, 0.0)
+        #: :func:`step_reward`'s constants: (cap, 1/e_adq, 1/climb scale, 1/max grip, 1/feel
+        #: scale, the four weights, step cap, "remaining" (1.0) or not, fixed penalty, N)
+        self.params = (
+            cap, self._inv_e, self._inv_w, self._inv_f, self._inv_q, self._wh, self._ww, self._wf, self._wq,
+            self.step_cap, 1.0 if self._remaining else 0.0, self._fixed, float(self.n_steps),
+        )  # fmt: skip
 
     def terminal_reward(self, steps_done: int, tracking: float) -> float:
         """The reward of a terminating step after ``steps_done`` agent steps, whose tracking
@@ -1032,21 +1086,11 @@ class StepReward:
         steps_done: int,
     ) -> float:
         """One env's step reward (scalars; plain float arithmetic on the hot path)."""
-        cap = self.cap
-        e = (height_m - href_m) * self._inv_e
-        r = self._wh * min(e * e, cap)
-        if self._ww:
-            ew = (float(self.task.reference_climb_rate_mps(t_s)) - climb_rate_mps) * self._inv_w
-            r += self._ww * min(ew * ew, cap)
-        if self._wf:
-            ef = grip_N * self._inv_f
-            r += self._wf * min(ef * ef, 1.0)
-        if self._wq:
-            eq = max(abs(force_filtered_N - reference_force_N) - band_N, 0.0) * self._inv_q
-            r += self._wq * min(eq * eq, cap)
-        if terminated:
-            return self.terminal_reward(steps_done, -r)
-        return -r
+        w_ref = float(self.task.reference_climb_rate_mps(t_s)) if self._ww else 0.0
+        return step_reward(
+            self.params, height_m, href_m, w_ref, climb_rate_mps, grip_N, force_filtered_N, reference_force_N,
+            band_N, terminated, steps_done,
+        )  # fmt: skip
 
     def array(
         self,
@@ -1061,21 +1105,17 @@ class StepReward:
         terminated: np.ndarray,
         steps_done: np.ndarray,
     ) -> np.ndarray:
-        """:meth:`__call__` for rows (the vector env): the same formula on arrays."""
-        cap = self.cap
-        e = (height_m - href_m) * self._inv_e
-        r = self._wh * np.minimum(e * e, cap)
-        if self._ww:
-            ew = (np.asarray(self.task.reference_climb_rate_mps(t_s)) - climb_rate_mps) * self._inv_w
-            r += self._ww * np.minimum(ew * ew, cap)
-        if self._wf:
-            ef = grip_N * self._inv_f
-            r += self._wf * np.minimum(ef * ef, 1.0)
-        if self._wq:
-            eq = np.maximum(np.abs(force_filtered_N - reference_force_N) - band_N, 0.0) * self._inv_q
-            r += self._wq * np.minimum(eq * eq, cap)
-        if self._remaining:
-            end = -self.step_cap * (np.maximum(self.n_steps - np.asarray(steps_done), 0) + 1)
-        else:
-            end = -(r + self._fixed)
-        return np.where(terminated, end, -r)
+        """:meth:`__call__` for rows (the vector env's formula: :func:`step_reward` compiled)."""
+        n = np.shape(height_m)[0]
+
+        def f(x):
+            return np.broadcast_to(np.asarray(x, dtype=float), (n,))
+
+        w_ref = np.asarray(self.task.reference_climb_rate_mps(t_s), dtype=float) if self._ww else 0.0
+        out = np.empty(n)
+        _step_rewards(
+            self.params, f(height_m), f(href_m), f(w_ref), f(climb_rate_mps), f(grip_N), f(force_filtered_N),
+            f(reference_force_N), f(band_N), np.broadcast_to(np.asarray(terminated, dtype=bool), (n,)),
+            np.broadcast_to(np.asarray(steps_done, dtype=np.int64), (n,)), out,
+        )  # fmt: skip
+        return out

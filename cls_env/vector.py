@@ -17,24 +17,27 @@ Autoreset follows gymnasium's default ``NEXT_STEP`` mode: the step after an epis
 resets that env (its action is ignored) and returns the first observation.
 
 Random numbers. Each row draws its sensor noise and gusts from its own env's generators,
-exactly the numbers a single env seeded the same way would use, but in blocks of up to
-``NOISE_STEPS`` agent steps (one Python call per row per block instead of per step; the
-blocks of different rows end on different steps, so every step refills about
-``num_envs / NOISE_STEPS`` rows). Both streams are block-split invariant (``take_noise``,
-``GustGenerator.block``), so a row sees the same sequence as a single env. Before a row
-resets without a seed (autoreset), its env's generator is rewound to where a single env's
-would be (the state at the block start, then the draws of the steps actually run), so the
-reset draws the same initial state and the row keeps reproducing the single env.
+exactly the numbers a single env seeded the same way would use, inside the compiled call
+(numba's ``np.random.Generator`` gives NumPy's numbers, and advances the generator object
+itself): the gusts per step, as the single env's ``GustGenerator.block`` draws them, and the
+sensor noise in the backend's blocks (``EmulatorBackend.noise_stream``), each drawn ahead
+when fewer than a row's lead of periods remain, the leads spread over the rows so that
+about ``num_envs / (block / periods per step)`` rows draw a block per step. As no row draws
+ahead of its env's stream (the gusts) or draws from a generator its reset replaces (the
+noise), a reset without a seed (autoreset) draws the same initial state a single env would,
+and the row keeps reproducing the single env.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numba import njit, prange
+from numba.typed import List
 
 from hardware.bundles import load_row, stack
 from hardware.emulator import LANE_ROWS, LANES, lane_block, lanes_period
@@ -42,8 +45,9 @@ from hardware.emulator import S as ES
 from hardware.fastcall import FastCall
 from hardware.noalloc import njit_noalloc
 
-from .aircraft import heave_row
-from .env import CLSCollectiveEnv, build_observation, real_array
+from .aircraft import S_H, S_W, heave_row
+from .env import CLSCollectiveEnv, observe, real_array
+from .gust import GUST_P_SIZE, GUST_STATE_SIZE, dryden_step
 from .jitnotice import VECTOR_KERNELS, compile_notice
 from .period import (
     SIG,
@@ -57,11 +61,9 @@ from .period import (
     host_post,
     host_row,
 )
+from .tasks import step_reward_compiled
 
-__all__ = ["CLSCollectiveVectorEnv", "fused_batch_step", "BatchStep", "LaneScratch", "NOISE_STEPS"]
-
-#: agent steps of sensor noise and gust drawn per row at a time
-NOISE_STEPS = 64
+__all__ = ["CLSCollectiveVectorEnv", "fused_batch_step", "BatchStep", "LaneScratch", "RowStreams"]
 
 
 @njit_noalloc(cache=True)
@@ -82,7 +84,8 @@ class BatchStep(NamedTuple):
     active:
         ``(rows,)`` bool: the rows to step (the others are done and wait for their reset).
     offset:
-        ``(rows,)`` int64: where each row's periods start in its block of disturbances.
+        ``(rows,)`` int64: where each row's periods start in its sensor-noise buffer
+        (:attr:`RowStreams.pos`, the same array: the kernel advances it).
     rec:
         ``(rows, periods, SIG.size)``: gets each row's signal vector per period.
     """
@@ -95,6 +98,78 @@ class BatchStep(NamedTuple):
     active: np.ndarray
     offset: np.ndarray
     rec: np.ndarray
+
+
+class RowStreams(NamedTuple):
+    """Each row's random streams and the disturbances drawn from them (module doc), for
+    :func:`fused_batch_step`. ``N`` rows; ``B`` the backend's noise block in periods.
+
+    Fields
+    ------
+    noise_rng, gust_rng:
+        numba typed lists of ``N`` ``np.random.Generator``: each row's backend generator
+        (its sensor noise, ``EmulatorBackend.noise_stream``) and env generator (its gusts,
+        ``GustGenerator``); the kernel advances the generator objects themselves.
+    noise_force, noise_accel:
+        ``(N, 2 B, n_loop)``, ``(N, 2 B)``: each row's sensor noise not yet used, periods
+        ``[pos, end)``.
+    pos, end:
+        ``(N,)`` int64: the unused periods of each row's noise buffer.
+    lead:
+        ``(N,)`` int64: a row draws its next noise block when fewer than ``lead`` periods
+        remain (at least a step's, at most ``B``; spread over the rows).
+    gust_state:
+        ``(N, GUST_STATE_SIZE)``: each row's Dryden filter state (``GustGenerator.state``).
+    gust_p:
+        The Dryden filter's parameters (``GustGenerator.p``; every row flies the same options).
+    gust_mps:
+        ``(N, periods)``: each row's gusts of this step (m/s), drawn by the kernel.
+    """
+
+    noise_rng: Any
+    gust_rng: Any
+    noise_force: np.ndarray
+    noise_accel: np.ndarray
+    pos: np.ndarray
+    end: np.ndarray
+    lead: np.ndarray
+    gust_state: np.ndarray
+    gust_p: np.ndarray
+    gust_mps: np.ndarray
+
+
+@njit(cache=True, fastmath=False)
+def _draw_row(streams, i, white):
+    """Row ``i``'s disturbances of its next step: a block of its backend's sensor noise
+    when fewer than ``streams.lead[i]`` periods remain (drawn as ``EmulatorBackend`` draws
+    it: the block's uniform(-1, 1) force noise, then its standard normal accelerometer
+    noise), and the step's gusts (2 standard normals a period, as ``GustGenerator.block``
+    draws them, through the compiled Dryden step). ``white`` is a (2,) scratch."""
+    nf = streams.noise_force[i]
+    na = streams.noise_accel[i]
+    p0 = streams.pos[i]
+    r = streams.end[i] - p0
+    if r < streams.lead[i]:
+        for k in range(r):  # the unused periods to the front, the new block after them
+            for j in range(nf.shape[1]):
+                nf[k, j] = nf[p0 + k, j]
+            na[k] = na[p0 + k]
+        g = streams.noise_rng[i]
+        b = nf.shape[0] // 2
+        for k in range(r, r + b):
+            for j in range(nf.shape[1]):
+                nf[k, j] = g.uniform(-1.0, 1.0)
+        for k in range(r, r + b):
+            na[k] = g.standard_normal()
+        streams.pos[i] = 0
+        streams.end[i] = r + b
+    g = streams.gust_rng[i]
+    gs = streams.gust_state[i]
+    out = streams.gust_mps[i]
+    for k in range(out.shape[0]):
+        white[0] = g.standard_normal()
+        white[1] = g.standard_normal()
+        out[k] = dryden_step(gs, streams.gust_p, white)
 
 
 class LaneScratch(NamedTuple):
@@ -129,7 +204,7 @@ def _group_step(rows, scratch, emu, host, heave, dist, arm, step):
     side by side: per period, each row's host part (the same functions), then one call of
     the lane kernel :func:`hardware.emulator.lanes_period` for all of them. ``emu``,
     ``host``, ``heave`` and ``dist`` are the batch's bundles (one row per env; ``dist``
-    holds blocks of periods, row ``i`` from ``step.offset[i]``), ``step`` the
+    holds each row's sensor noise from period ``step.offset[i]`` and its step's gusts), ``step`` the
     :class:`BatchStep`; ``scratch`` is a :class:`LaneScratch`: the function allocates
     nothing, so that it runs without numba's reference counting (:mod:`hardware.noalloc`),
     which in this loop would cost more than the host part."""
@@ -161,14 +236,28 @@ def _group_step(rows, scratch, emu, host, heave, dist, arm, step):
             i = rows[q]
             hi = host_row(host, i)
             host_post(hi, emulator_measurement(sb[q]), 0.0, True, hand[q])
-            aircraft_period(heave_row(heave, i), dist.gust_mps[i, offset[i] + k], hi.signals, rec[i, k])
+            aircraft_period(heave_row(heave, i), dist.gust_mps[i, k], hi.signals, rec[i, k])
     for q in range(m):
         _copy_row(sb[q], es[rows[q]])
         _copy_row(cb[q], ecmd[rows[q]])
 
 
+@njit(cache=True, fastmath=False)
+def _drawn_group_step(rows, scratch, emu, host, heave, streams, arm, step):
+    """:func:`_group_step` for the rows ``rows`` after drawing their disturbances
+    (:func:`_draw_row`); then each row's noise position advances by the step's periods."""
+    n = step.rec.shape[1]
+    white = np.empty(2)
+    for q in range(rows.shape[0]):
+        _draw_row(streams, rows[q], white)
+    dist = Disturbances(streams.noise_force, streams.noise_accel, streams.gust_mps)
+    _group_step(rows, scratch, emu, host, heave, dist, arm, step)
+    for q in range(rows.shape[0]):
+        streams.pos[rows[q]] += n
+
+
 @njit(cache=True, parallel=True, fastmath=False)
-def _parallel_blocks(emu, drive, gearing, reference, constants, commands, signals, heave, dist, arm, step):
+def _parallel_blocks(emu, drive, gearing, reference, constants, commands, signals, heave, streams, arm, step):
     """:func:`fused_batch_step`'s parallel loop over the blocks of ``LANES`` rows. A
     parallel loop takes its bundles as arguments and flat (numba 0.60-0.68 refuses a
     bundle of bundles, or one unpacked from another, there), so the host bundle comes in
@@ -189,25 +278,139 @@ def _parallel_blocks(emu, drive, gearing, reference, constants, commands, signal
         v = np.empty((3, m))
         scratch = LaneScratch(
             np.empty((m, emu.state.shape[1])), np.empty((m, emu.command.shape[1])), v[0], v[1],
-            np.empty((m, dist.noise_force.shape[2])), v[2], np.empty((LANE_ROWS, LANES)),
+            np.empty((m, streams.noise_force.shape[2])), v[2], np.empty((LANE_ROWS, LANES)),
         )  # fmt: skip
-        _group_step(rows[:m], scratch, emu, host, heave, dist, arm, step)
+        _drawn_group_step(rows[:m], scratch, emu, host, heave, streams, arm, step)
 
 
 @njit(cache=True, fastmath=False)
-def fused_batch_step(emu, host, heave, dist, arm, step):
+def fused_batch_step(emu, host, heave, streams, arm, step):
     """:func:`cls_env.period.fused_agent_step` for every row ``i`` with ``step.active[i]``:
     the active rows of each block of ``LANES`` rows side by side (:func:`_group_step`), the
-    blocks in parallel threads.
+    blocks in parallel threads, each row's disturbances drawn in the same thread
+    (:func:`_draw_row`).
 
-    ``emu``, ``host``, ``heave`` and ``dist`` are batches of the single env's bundles
-    (:mod:`hardware.bundles`: one row per env); ``dist`` holds blocks of periods per row,
-    of which row ``i`` uses the ``step.rec.shape[1]`` periods from ``step.offset[i]``;
+    ``emu``, ``host`` and ``heave`` are batches of the single env's bundles
+    (:mod:`hardware.bundles`: one row per env); ``streams`` the :class:`RowStreams`
+    (row ``i``'s sensor noise is used from ``step.offset[i]``, which is ``streams.pos``);
     ``arm`` is shared; ``step`` is the :class:`BatchStep`."""
     _parallel_blocks(
-        emu, host.drive, host.gearing, host.reference, host.constants, host.commands, host.signals, heave, dist,
-        arm, step,
+        emu, host.drive, host.gearing, host.reference, host.constants, host.commands, host.signals, heave,
+        streams, arm, step,
     )  # fmt: skip
+
+
+class TaskGrid(NamedTuple):
+    """The task on the agent-step grid (the single env's table, ``CLSCollectiveEnv``): at
+    the end of agent step ``k``, time ``time_s[k - 1]``, the reference height and climb rate."""
+
+    time_s: np.ndarray
+    height_m: np.ndarray
+    climb_mps: np.ndarray
+    crash_height_error_m: float
+    end_s: float
+
+
+class StepOutcome(NamedTuple):
+    """What one batch step returns per row (written by :func:`step_outcome`).
+
+    Fields
+    ------
+    obs:
+        ``(N, n_obs)`` float32 observations (clipped to the space).
+    reward, terminated, truncated:
+        ``(N,)``.
+    reason:
+        ``(N,)`` int64: 0 none, 1 ground contact, 2 height error (:data:`REASONS`).
+    href, climb_ref:
+        ``(N,)``: the reference height (m) and climb rate (m/s) at each row's time.
+    """
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    reason: np.ndarray
+    href: np.ndarray
+    climb_ref: np.ndarray
+
+
+#: termination reasons by :attr:`StepOutcome.reason`
+REASONS = np.array([None, "ground_contact", "height_error"], dtype=object)
+_T, _HGT, _CLB = SIG.time_s, SIG.aircraft_height_m, SIG.aircraft_climb_rate_mps
+
+
+@njit_noalloc(cache=True)
+def step_outcome(sig, hs, k, airborne, grid, obs_index, obs_low, obs_high, rp, lookup, out):
+    """Each row's observation, reward and termination after a batch step: the single env's
+    rules (``CLSCollectiveEnv.step``: :func:`~cls_env.env.observe`, the task's termination,
+    :func:`~cls_env.tasks.step_reward` with the reward constants ``rp``). ``sig`` and ``hs``
+    are the rows' signals and heave states, ``k`` their agent steps since reset, ``airborne``
+    (updated) whether each has left the ground; ``grid`` the :class:`TaskGrid`. With
+    ``lookup`` the references come from the grid, and a row whose time is not on it makes
+    the function return False before anything but the references is written (the caller
+    then fills ``out.href`` and ``out.climb_ref`` from the task and calls again without)."""
+    n_rows = sig.shape[0]
+    if lookup:
+        for i in range(n_rows):
+            j = k[i] - 1
+            t = sig[i, _T]
+            if j < 0 or j >= grid.time_s.shape[0] or grid.time_s[j] != t:
+                return False
+            out.href[i] = grid.height_m[j]
+            out.climb_ref[i] = grid.climb_mps[j]
+    for i in range(n_rows):
+        si = sig[i]
+        t = si[_T]
+        h = hs[i, S_H]
+        w = hs[i, S_W]
+        si[_HGT] = h
+        si[_CLB] = w
+        href = out.href[i]
+        observe(si, href, obs_index, obs_low, obs_high, out.obs[i])
+        if h > 0.05:
+            airborne[i] = True
+        code = 0
+        if airborne[i]:
+            if h <= 0.0:
+                code = 1
+            elif abs(h - href) > grid.crash_height_error_m:
+                code = 2
+        term = code != 0
+        out.reason[i] = code
+        out.terminated[i] = term
+        out.truncated[i] = (not term) and t >= grid.end_s
+        out.reward[i] = step_reward_compiled(
+            rp, h, href, out.climb_ref[i], w, si[SIG.grip_force_applied_N], si[SIG.force_frp_filtered_N],
+            si[SIG.reference_force_N], si[SIG.reference_force_band_N], term, k[i],
+        )  # fmt: skip
+    return True
+
+
+@njit(cache=True, fastmath=False)
+def read_actions(grip, ftr, ptr, trim, scale, step, clipped):
+    """The batch's actions into ``step`` (a :class:`BatchStep`: the buttons and ``u_hand`` =
+    the grip clipped to [-1, 1] times ``scale``) and ``clipped``; 0, or the first bad
+    action's number (1 a grip not finite, 2-4 ftr, ptr, trim out of range), which leaves
+    the step's arrays partly written."""
+    for i in range(grip.shape[0]):
+        g = float(grip[i])
+        if not math.isfinite(g):
+            return 1
+        clipped[i] = g < -1.0 or g > 1.0
+        step.u_hand[i] = min(max(g, -1.0), 1.0) * scale
+        f, p, t = ftr[i], ptr[i], trim[i]
+        if f < 0 or f > 1:
+            return 2
+        if p < 0 or p > 1:
+            return 3
+        if t < 0 or t > 2:
+            return 4
+        step.ftr[i] = f == 1
+        step.ptr[i] = p == 1
+        step.trim_up[i] = t == 1
+        step.trim_down[i] = t == 2
+    return 0
 
 
 class CLSCollectiveVectorEnv(VectorEnv):
@@ -249,19 +452,46 @@ class CLSCollectiveVectorEnv(VectorEnv):
         self.hs = self.heaveb.state
         self.sig = self.hostb.signals
         self.rec = np.zeros((N, self._n, SIG.size))
-        # per-row blocks of noise and gust (module doc): periods [_pos, _len) not yet used
-        L = NOISE_STEPS * self._n
-        self.noise_f = np.zeros((N, L, n_loop))
-        self.noise_a = np.zeros((N, L))
-        self.gust = np.zeros((N, L))
-        self._dist = Disturbances(self.noise_f, self.noise_a, self.gust)
+        # each row's random streams, drawn in the kernel (module doc, RowStreams)
+        B = e0.backend.noise_block_periods
+        if self._n > B:
+            raise ValueError(f"an agent step of {self._n} periods is longer than the noise block ({B})")
+        per_block = B // self._n  # steps a noise block lasts (at least)
+        self._noise_rng = [e.backend.noise_stream()[0] for e in self.envs]  # kept alive here
+        self._gust_rng = [e.np_random for e in self.envs]
+        self.streams = RowStreams(
+            List(self._noise_rng), List(self._gust_rng), np.zeros((N, 2 * B, n_loop)), np.zeros((N, 2 * B)),
+            np.zeros(N, np.int64), np.zeros(N, np.int64), self._n * (1 + np.arange(N, dtype=np.int64) % per_block),
+            np.zeros((N, GUST_STATE_SIZE)), np.zeros(GUST_P_SIZE), np.zeros((N, self._n)),
+        )  # fmt: skip
+        self._pos = self.streams.pos
         self._batch_step = FastCall(fused_batch_step)
-        self._pos = np.zeros(N, dtype=np.int64)
-        self._len = np.zeros(N, dtype=np.int64)
-        self._blk_rng: list = [None] * N  # (env rng state, gust filter state) at block start
         self._done = np.zeros(N, dtype=bool)
         self._airborne = np.zeros(N, dtype=bool)
         self._k = np.zeros(N, dtype=np.int64)  # agent steps since each row's reset
+        # the step's outcome (step_outcome): the task on the step grid, the observation
+        # layout, the reward constants and the output rows
+        grid_t = np.asarray(e0._href_t, dtype=float)
+        self._grid = TaskGrid(
+            grid_t, np.asarray(e0._href_v, dtype=float),
+            np.broadcast_to(np.asarray(e0.task.reference_climb_rate_mps(grid_t), dtype=float), grid_t.shape).copy(),
+            float(e0.task.crash_height_error_m), float(e0._t_end),
+        )  # fmt: skip
+        self._obs_index, self._obs_low, self._obs_high = e0._obs_index, e0._obs_low, e0._obs_high
+        self._rp = e0._reward.params
+        n_obs = self._obs_index.size
+        self._out = StepOutcome(
+            np.zeros((N, n_obs), np.float32), np.zeros(N), np.zeros(N, bool), np.zeros(N, bool),
+            np.zeros(N, np.int64), np.zeros(N), np.zeros(N),
+        )  # fmt: skip
+        self._outcome = FastCall(step_outcome)
+        fmax = e0.max_grip_force_N
+        # the action's scale: the hand position target (m) or the grip force (N) at +-1
+        self._u_scale = (e0.half_travel_m + fmax / e0.arm[2]) if e0.action_mode == "hand" else fmax
+        self._step = BatchStep(
+            np.zeros(N, bool), np.zeros(N, bool), np.zeros(N, bool), np.zeros(N, bool), np.zeros(N),
+            np.zeros(N, bool), self._pos, self.rec,
+        )  # fmt: skip
         #: agent steps of a whole episode (every row flies the same task)
         self.max_episode_steps = e0.max_episode_steps
         self.metadata = {**type(self).metadata, "render_fps": e0.agent_hz}
@@ -276,43 +506,26 @@ class CLSCollectiveVectorEnv(VectorEnv):
 
     def _reset_row(self, i: int, seed: int | None = None, options: dict | None = None) -> np.ndarray:
         e = self.envs[i]
-        if seed is None:
-            self._rewind_rng(i)
         ob = e.reset(seed=seed, options=options)[0]
         self._load_row(i)
         self._airborne[i] = e._airborne
         self._k[i] = 0
-        # the first block after a reset is 1..NOISE_STEPS steps long (by row), so that the
-        # rows' refills spread evenly over the steps
-        self._pos[i] = self._len[i] = 0
-        self._blk_rng[i] = None
+        # the row's streams continue where the reset env's are: the backend's new generator
+        # (and any noise it has drawn), the env's generator and its gust filter
+        st = self.streams
+        rng, nf, na = e.backend.noise_stream()
+        r = na.shape[0]
+        st.noise_force[i, :r] = nf
+        st.noise_accel[i, :r] = na
+        st.pos[i] = 0
+        st.end[i] = r
+        gust = e._gust
+        if gust.rng is not self._gust_rng[i]:
+            self._gust_rng[i] = st.gust_rng[i] = gust.rng
+        self._noise_rng[i] = st.noise_rng[i] = rng
+        st.gust_state[i] = gust.state
+        st.gust_p[:] = gust.p
         return ob
-
-    def _rewind_rng(self, i: int) -> None:
-        """Put row ``i``'s env generator where a single env's would be: at the state of
-        the block start, advanced by the gust draws of the periods actually run."""
-        saved = self._blk_rng[i]
-        if saved is None:
-            return
-        e = self.envs[i]
-        rng_state, gust_state = saved
-        e.np_random.bit_generator.state = rng_state
-        e._gust.state[:] = gust_state
-        e._gust.block(int(self._pos[i]))
-        self._blk_rng[i] = None
-
-    def _refill(self, i: int) -> None:
-        """Draw row ``i``'s next block of sensor noise and gust from its env's streams."""
-        e, n = self.envs[i], self._n
-        steps = NOISE_STEPS if self._len[i] > 0 else 1 + i % NOISE_STEPS
-        m = steps * n
-        self._blk_rng[i] = (e.np_random.bit_generator.state, e._gust.state.copy())
-        nf, na = e.backend.take_noise(m)
-        self.noise_f[i, :m] = nf
-        self.noise_a[i, :m] = na
-        self.gust[i, :m] = e._gust.block(m)
-        self._pos[i] = 0
-        self._len[i] = m
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         if seed is None:
@@ -331,9 +544,10 @@ class CLSCollectiveVectorEnv(VectorEnv):
         self._done[:] = False
         return obs, {}
 
-    def step(self, actions: dict[str, np.ndarray]):
-        N, n = self.num_envs, self._n
-        e0 = self.envs[0]
+    def _parse_actions(self, actions) -> tuple[BatchStep, np.ndarray]:
+        """The step's :class:`BatchStep` and the rows whose grip action was clipped; a
+        ValueError naming the action for anything the action space does not hold."""
+        N = self.num_envs
         if not isinstance(actions, dict) or set(actions) != {self._key, "ftr", "ptr", "trim"}:
             got = sorted(map(str, actions)) if isinstance(actions, dict) else type(actions).__name__
             raise ValueError(
@@ -352,43 +566,60 @@ class CLSCollectiveVectorEnv(VectorEnv):
             if N and (a.min() < 0 or a.max() >= hi):
                 raise ValueError(f"actions[{name!r}] must be integers in 0..{hi - 1}")
             ints[name] = a.astype(np.int64)
-        fmax = e0.max_grip_force_N
-        if e0.action_mode == "hand":
-            u = grip * (e0.half_travel_m + fmax / e0.arm[2])
-        else:
-            u = grip * fmax
-        active = ~self._done
-        # sensor noise and gusts from each env's own streams, refilled block by block
-        for i in np.nonzero(active & (self._pos + n > self._len))[0]:
-            self._refill(int(i))
         step = BatchStep(
-            ints["ftr"] == 1, ints["ptr"] == 1, ints["trim"] == 1, ints["trim"] == 2, u, active, self._pos, self.rec
-        )
-        self._batch_step(self.emu, self.hostb, self.heaveb, self._dist, e0.arm_model, step)
-        self._pos[active] += n
-        self._k[active] += 1
-        # observation, reward and termination for all rows at once (the task functions
-        # and their numbers are the single env's: cls_env.tasks, CLSCollectiveEnv)
-        task = e0.task
-        sg = self.sig
-        t = sg[:, SIG.time_s]
-        h = self.hs[:, 2]
-        w = self.hs[:, 1]
-        href = np.asarray(task.reference_height_m(t), dtype=float)
-        self.sig[:, SIG.aircraft_height_m] = h
-        self.sig[:, SIG.aircraft_climb_rate_mps] = w
-        obs = build_observation(self.sig, href, e0._obs_index, self.single_observation_space)
-        self._airborne |= h > 0.05
-        ground, high = task.termination_array(t, h)
-        ground &= self._airborne
-        high &= self._airborne
-        term = ground | high
-        trunc = ~term & (t >= task.duration_s - 1e-9)
-        rew = e0._reward.array(
-            t, href, h, w, sg[:, SIG.grip_force_applied_N], sg[:, SIG.force_frp_filtered_N],
-            sg[:, SIG.reference_force_N], sg[:, SIG.reference_force_band_N], term, self._k,
+            ints["ftr"] == 1, ints["ptr"] == 1, ints["trim"] == 1, ints["trim"] == 2, grip * self._u_scale,
+            ~self._done, self._pos, self.rec,
         )  # fmt: skip
-        reasons = np.where(ground, "ground_contact", np.where(high, "height_error", None)).astype(object)
+        return step, clipped
+
+    def _fast_actions(self, actions) -> tuple[BatchStep, np.ndarray] | None:
+        """:meth:`_parse_actions` for the common well-formed actions (numpy arrays: the grip
+        float of shape (N, 1) or (N,), the buttons integer of shape (N,)) in compiled code
+        (:func:`read_actions`); None sends anything else, and any value out of range, to
+        :meth:`_parse_actions`, which names what is wrong."""
+        N = self.num_envs
+        if type(actions) is not dict or len(actions) != 4:
+            return None
+        try:
+            g, f, p, tr = actions[self._key], actions["ftr"], actions["ptr"], actions["trim"]
+        except KeyError:
+            return None
+        if type(g) is not np.ndarray or g.dtype.kind != "f" or g.shape not in ((N, 1), (N,)):
+            return None
+        for b in (f, p, tr):
+            if type(b) is not np.ndarray or b.dtype.kind not in "iu" or b.shape != (N,):
+                return None
+        st = self._step
+        np.logical_not(self._done, out=st.active)
+        clipped = np.empty(N, bool)
+        if read_actions(g.reshape(N), f, p, tr, self._u_scale, st, clipped) != 0:
+            return None
+        return st, clipped
+
+    def step(self, actions: dict[str, np.ndarray]):
+        e0 = self.envs[0]
+        parsed = self._fast_actions(actions)
+        step, clipped = parsed if parsed is not None else self._parse_actions(actions)
+        active = step.active
+        self._batch_step(self.emu, self.hostb, self.heaveb, self.streams, e0.arm_model, step)
+        self._k += active
+        # observation, reward and termination of every row in compiled code, by the single
+        # env's rules (step_outcome); a row off the task's step grid takes the task's functions
+        out = self._out
+        if not self._outcome(
+            self.sig, self.hs, self._k, self._airborne, self._grid, self._obs_index, self._obs_low,
+            self._obs_high, self._rp, True, out,
+        ):  # fmt: skip
+            t = self.sig[:, SIG.time_s]
+            out.href[:] = e0.task.reference_height_m(t)
+            out.climb_ref[:] = e0.task.reference_climb_rate_mps(t)
+            self._outcome(
+                self.sig, self.hs, self._k, self._airborne, self._grid, self._obs_index, self._obs_low,
+                self._obs_high, self._rp, False, out,
+            )  # fmt: skip
+        obs, rew = out.obs.copy(), out.reward.copy()
+        term, trunc = out.terminated.copy(), out.truncated.copy()
+        reasons = REASONS[out.reason]
         for i in np.nonzero(self._done)[0]:  # NEXT_STEP autoreset of the envs done last step
             obs[i] = self._reset_row(int(i))
             rew[i] = 0.0

@@ -257,6 +257,22 @@ class EmulatorBackend:
             return parts_f[0], parts_a[0]
         return np.concatenate(parts_f), np.concatenate(parts_a)
 
+    @property
+    def noise_block_periods(self) -> int:
+        """Periods of sensor noise drawn per block (:meth:`take_noise`, :meth:`noise_stream`)."""
+        return self._NOISE_BLOCK
+
+    def noise_stream(self) -> tuple[np.random.Generator, np.ndarray, np.ndarray]:
+        """Where this backend's sensor noise continues, for a loop that draws it itself:
+        ``(rng, force, accel)``, the generator and the current block's unused periods
+        (``(m, n_loop)`` and ``(m,)`` copies). After them the stream is blocks of
+        :attr:`noise_block_periods` periods, each drawn as ``rng.uniform(-1, 1, (block,
+        n_loop))`` then ``rng.standard_normal(block)``: a loop that draws them in that order
+        gets the numbers :meth:`take_noise` would return. The backend's own block is stale
+        after such a loop until its next :meth:`reset`."""
+        i = self._noise_i
+        return self._rng, self._noise_f[i:].copy(), self._noise_a[i:].copy()
+
     def invalidate_command_cache(self) -> None:
         """Forget the last Commands object (after a loop wrote the command vector itself)."""
         self._last_cmd = None

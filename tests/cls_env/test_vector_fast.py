@@ -1,8 +1,8 @@
-"""The batch's block-wise noise and gust draws keep a row reproducing a single env.
+"""The batch's in-kernel noise and gust draws keep a row reproducing a single env.
 
-Rows draw sensor noise and gust for up to ``NOISE_STEPS`` agent steps at a time
-(``cls_env.vector`` module doc); a reset without a seed rewinds the row's generator to
-where a single env's would be. Tolerances are the vector env's (tests/cls_env/test_vector.py):
+The kernel draws each row's gusts per step and its sensor noise in the backend's blocks,
+ahead by a lead that differs by row (``cls_env.vector`` module doc); a reset without a seed
+then draws the same initial state as a single env. Tolerances are the vector env's (tests/cls_env/test_vector.py):
 position within 2 encoder counts, height within 1 mm; the first observation after a reset
 is the same bit for bit. A full block of ``LANES`` rows runs the vectorised lane kernel.
 """
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import cls_env  # noqa: F401
-from cls_env.vector import NOISE_STEPS, CLSCollectiveVectorEnv
+from cls_env.vector import CLSCollectiveVectorEnv
 from hardware.emulator import LANES
 
 
@@ -44,7 +44,8 @@ def test_rows_reproduce_single_envs_across_blocks_and_unseeded_resets():
     for i, e in enumerate(singles):
         e.reset(seed=5 + i)
     rng = np.random.default_rng(1)
-    _compare(vec, singles, NOISE_STEPS + 10, rng)  # crosses every row's first refill
+    steps = vec.envs[0].backend.noise_block_periods // vec.envs[0].n_sub + 10
+    _compare(vec, singles, steps, rng)  # crosses every row's first noise block
     # unseeded reset mid-block: each env's generator continues from where a single env's is
     obs_v, _ = vec.reset()
     obs_s = np.stack([e.reset()[0] for e in singles])
@@ -65,3 +66,54 @@ def test_rows_of_a_full_lane_block_reproduce_single_envs():
         e.reset(seed=20 + i)
     _compare(vec, singles, 40, np.random.default_rng(2))
     vec.close()
+
+
+def test_outcome_from_the_step_grid_equals_the_tasks_functions():
+    """The rows' reference height and climb rate come from the task evaluated once on the
+    agent-step grid; a row off the grid takes the task's functions. Forcing every step off
+    the grid (an empty grid) gives the same observations, rewards and ends to the bit, on
+    the vertical manoeuvre (whose reference and climb rate change every step)."""
+    opts = dict(task="vertical_manoeuvre", gust_intensity=0.5, reward_options={"climb_rate_weight": 0.5})
+    a_vec, b_vec = CLSCollectiveVectorEnv(3, **opts), CLSCollectiveVectorEnv(3, **opts)
+    b_vec._grid = b_vec._grid._replace(time_s=np.zeros(0), height_m=np.zeros(0), climb_mps=np.zeros(0))
+    a_vec.reset(seed=3)
+    b_vec.reset(seed=3)
+    rng = np.random.default_rng(4)
+    climbing = False
+    for _ in range(400):  # into the climb, which starts at 3 s
+        act = _actions(3, rng)
+        ra, rb = a_vec.step(act), b_vec.step(act)
+        for x, y in zip(ra[:4], rb[:4], strict=True):
+            np.testing.assert_array_equal(x, y)
+        assert list(ra[4]["termination_reason"]) == list(rb[4]["termination_reason"])
+        climbing |= bool(np.any(a_vec._out.climb_ref > 0.0))
+    assert climbing  # the climb-rate term was live
+
+
+def test_checked_and_compiled_action_readers_agree():
+    """Actions as numpy arrays go through the compiled reader, as lists through the checked
+    parser: the same rows step to the same numbers; out-of-range values in arrays still get
+    the parser's message and leave the rows as they were."""
+    a_vec, b_vec = CLSCollectiveVectorEnv(2), CLSCollectiveVectorEnv(2)
+    a_vec.reset(seed=8)
+    b_vec.reset(seed=8)
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        act = _actions(2, rng)
+        act["grip_force"][0, 0] = 1.5  # clipped
+        listed = {k: v.tolist() for k, v in act.items()}
+        ra, rb = a_vec.step(act), b_vec.step(listed)
+        np.testing.assert_array_equal(ra[0], rb[0])
+        np.testing.assert_array_equal(ra[1], rb[1])
+        np.testing.assert_array_equal(ra[4]["action_clipped"], [True, False])
+        np.testing.assert_array_equal(rb[4]["action_clipped"], [True, False])
+    before = a_vec.sig.copy()
+    bad = _actions(2, rng)
+    bad["trim"][1] = 3
+    with pytest.raises(ValueError, match=r"actions\['trim'\] must be integers in 0..2"):
+        a_vec.step(bad)
+    bad = _actions(2, rng)
+    bad["grip_force"][1, 0] = np.nan
+    with pytest.raises(ValueError, match="must be finite"):
+        a_vec.step(bad)
+    np.testing.assert_array_equal(a_vec.sig, before)
