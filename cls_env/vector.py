@@ -138,38 +138,66 @@ class RowStreams(NamedTuple):
     gust_mps: np.ndarray
 
 
-@njit(cache=True, fastmath=False)
-def _draw_row(streams, i, white):
-    """Row ``i``'s disturbances of its next step: a block of its backend's sensor noise
-    when fewer than ``streams.lead[i]`` periods remain (drawn as ``EmulatorBackend`` draws
-    it: the block's uniform(-1, 1) force noise, then its standard normal accelerometer
-    noise), and the step's gusts (2 standard normals a period, as ``GustGenerator.block``
-    draws them, through the compiled Dryden step). ``white`` is a (2,) scratch."""
-    nf = streams.noise_force[i]
-    na = streams.noise_accel[i]
-    p0 = streams.pos[i]
-    r = streams.end[i] - p0
-    if r < streams.lead[i]:
+class StreamBuffers(NamedTuple):
+    """:class:`RowStreams` without its generators (the arrays, same fields and meanings), for
+    the compiled pieces that run without numba's runtime."""
+
+    noise_force: np.ndarray
+    noise_accel: np.ndarray
+    pos: np.ndarray
+    end: np.ndarray
+    lead: np.ndarray
+    gust_state: np.ndarray
+    gust_p: np.ndarray
+    gust_mps: np.ndarray
+
+
+@njit_noalloc(cache=True)
+def _draw_row(noise_rng, gust_rng, buffers, i, white):
+    """Row ``i``'s disturbances of its next step, from its generators ``noise_rng`` (the
+    backend's) and ``gust_rng`` (the env's): a block of sensor noise when fewer than
+    ``buffers.lead[i]`` periods remain (drawn as ``EmulatorBackend`` draws it: the block's
+    uniform(-1, 1) force noise, then its standard normal accelerometer noise), and the
+    step's gusts (2 standard normals a period, as ``GustGenerator.block`` draws them,
+    through the compiled Dryden step). ``white`` is a (2,) scratch. Without numba's runtime:
+    the batch's arrays are shared by the threads, and counting references to them on every
+    call made the two threads fight over their cache lines."""
+    nf = buffers.noise_force
+    na = buffers.noise_accel
+    p0 = buffers.pos[i]
+    r = buffers.end[i] - p0
+    if r < buffers.lead[i]:
+        n_loop = nf.shape[2]
         for k in range(r):  # the unused periods to the front, the new block after them
-            for j in range(nf.shape[1]):
-                nf[k, j] = nf[p0 + k, j]
-            na[k] = na[p0 + k]
-        g = streams.noise_rng[i]
-        b = nf.shape[0] // 2
+            for j in range(n_loop):
+                nf[i, k, j] = nf[i, p0 + k, j]
+            na[i, k] = na[i, p0 + k]
+        b = nf.shape[1] // 2
         for k in range(r, r + b):
-            for j in range(nf.shape[1]):
-                nf[k, j] = g.uniform(-1.0, 1.0)
+            for j in range(n_loop):
+                nf[i, k, j] = noise_rng.uniform(-1.0, 1.0)
         for k in range(r, r + b):
-            na[k] = g.standard_normal()
-        streams.pos[i] = 0
-        streams.end[i] = r + b
-    g = streams.gust_rng[i]
-    gs = streams.gust_state[i]
-    out = streams.gust_mps[i]
-    for k in range(out.shape[0]):
-        white[0] = g.standard_normal()
-        white[1] = g.standard_normal()
-        out[k] = dryden_step(gs, streams.gust_p, white)
+            na[i, k] = noise_rng.standard_normal()
+        buffers.pos[i] = 0
+        buffers.end[i] = r + b
+    gs = buffers.gust_state
+    out = buffers.gust_mps
+    for k in range(out.shape[1]):
+        white[0] = gust_rng.standard_normal()
+        white[1] = gust_rng.standard_normal()
+        out[i, k] = _dryden_row(gs, i, buffers.gust_p, white)
+
+
+@njit_noalloc(cache=True, inline="always")
+def _dryden_row(gs, i, p, white):
+    """:func:`~cls_env.gust.dryden_step` on row ``i`` of the filter states ``gs``."""
+    return dryden_step(gs[i], p, white)
+
+
+@njit_noalloc(cache=True)
+def _advance(pos, rows, n):
+    for q in range(rows.shape[0]):
+        pos[rows[q]] += n
 
 
 class LaneScratch(NamedTuple):
@@ -246,14 +274,18 @@ def _group_step(rows, scratch, emu, host, heave, dist, arm, step):
 def _drawn_group_step(rows, scratch, emu, host, heave, streams, arm, step):
     """:func:`_group_step` for the rows ``rows`` after drawing their disturbances
     (:func:`_draw_row`); then each row's noise position advances by the step's periods."""
-    n = step.rec.shape[1]
     white = np.empty(2)
+    noise_rng, gust_rng = streams.noise_rng, streams.gust_rng
+    buffers = StreamBuffers(
+        streams.noise_force, streams.noise_accel, streams.pos, streams.end, streams.lead, streams.gust_state,
+        streams.gust_p, streams.gust_mps,
+    )  # fmt: skip
     for q in range(rows.shape[0]):
-        _draw_row(streams, rows[q], white)
+        i = rows[q]
+        _draw_row(noise_rng[i], gust_rng[i], buffers, i, white)
     dist = Disturbances(streams.noise_force, streams.noise_accel, streams.gust_mps)
     _group_step(rows, scratch, emu, host, heave, dist, arm, step)
-    for q in range(rows.shape[0]):
-        streams.pos[rows[q]] += n
+    _advance(streams.pos, rows, step.rec.shape[1])
 
 
 @njit(cache=True, parallel=True, fastmath=False)
