@@ -523,7 +523,9 @@ class HeaveModel:
             if collective_fraction0 is None
             else float(collective_fraction0)
         )
-        heave_reset(self.state, self.delay_buf, self.p, float(h0_m), float(w0_mps), cf0)
+        # in Python (its own source: the same numbers): a reset is rare, and compiled it would
+        # cost a cold start 0.3 s of compile for a function no compiled code calls
+        heave_reset.py_func(self.state, self.delay_buf, self.p, float(h0_m), float(w0_mps), cf0)
 
     def step(self, collective_fraction: float, w_gust_mps: float = 0.0) -> tuple[float, float]:
         """Advance one step; return ``(height_m, climb_rate_mps)`` at its end.

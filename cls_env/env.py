@@ -414,7 +414,11 @@ class CLSCollectiveEnv(gym.Env):
                 "fused=True needs backend='emulator' without a latency fault or a force envelope"
             )
         self.gravity_table = (gx, gG)
-        self.host = ClsHost(self.backend, self.gearing, settings, gx, gG, envelope=self.envelope)
+        # a fused env runs the host pieces only inlined in its kernel: its host does not
+        # compile them on their own (ClsHost.warm)
+        self.host = ClsHost(
+            self.backend, self.gearing, settings, gx, gG, envelope=self.envelope, warm=not self.fused
+        )
         self._closed = False
         self.heave = HeaveModel(HeaveParams(), 1.0 / control_hz)
 

@@ -70,6 +70,7 @@ class ClsHost:
     def __init__(
         self, backend: Backend, gearing: Gearing, settings: HostSettings,
         gravity_x_m: np.ndarray, gravity_F_N: np.ndarray, envelope: ForceEnvelope | None = None,
+        *, warm: bool = True,
     ):  # fmt: skip
         self.backend = backend
         #: bounds the pilot's force before it is injected (:mod:`cls_env.envelope`); None: off
@@ -118,6 +119,11 @@ class ClsHost:
         self._m = None
         self._m_stale = False  # a fused loop advanced the backend: _m is read on demand
         self._warmed = False  # warm_kernels ran (before the first exchange)
+        #: compile the period-by-period pieces at the first reset (warm_kernels); False for a
+        #: loop that runs them only inlined in a fused kernel (the env's fused step), whose
+        #: reset then computes the first signals in Python: the same numbers (the piece's own
+        #: source, calling the compiled lookups and filter that the fused kernel needs anyway)
+        self.warm = bool(warm)
 
     @property
     def signals(self) -> dict[str, float]:
@@ -140,7 +146,7 @@ class ClsHost:
         return self._host
 
     def reset(self, *, seed: int | None = None, hinge_angle_rad: float | None = None) -> dict[str, float]:
-        if not self._warmed:  # every user of the loop (env, qualification rig, bench-loop)
+        if not self._warmed and self.warm:  # every user of the loop (env, rig, bench-loop)
             self.warm_kernels()
         self._d[:] = 0.0
         self._m = self.backend.reset(seed=seed, hinge_angle_rad=hinge_angle_rad)
@@ -152,7 +158,8 @@ class ClsHost:
         self.ref.reset(x0=x0)
         self._sig[:] = 0.0
         meas = (float(m.hinge_angle_rad), float(m.hinge_torque_Nm), 0.0, float(m.accel_frp_mps2))
-        self._post(self._host, meas, float(m.injected_torque_Nm), True, 0.0)
+        post = self._post if self._warmed else host_post.py_func
+        post(self._host, meas, float(m.injected_torque_Nm), True, 0.0)
         self.ref.reset(x0=x0)  # the first real period primes the filter
         return self.signals
 
