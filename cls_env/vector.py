@@ -48,7 +48,7 @@ from hardware.noalloc import njit_noalloc
 from .aircraft import S_H, S_W, heave_row
 from .env import CLSCollectiveEnv, observe, real_array
 from .gust import GUST_P_SIZE, GUST_STATE_SIZE, dryden_step
-from .jitnotice import VECTOR_KERNELS, compile_notice
+from .jitnotice import VECTOR_KERNELS, compile_notice, mark_said
 from .period import (
     SIG,
     Disturbances,
@@ -136,6 +136,29 @@ class RowStreams(NamedTuple):
     gust_state: np.ndarray
     gust_p: np.ndarray
     gust_mps: np.ndarray
+
+
+def _generator_list(generators: list) -> Any:
+    """A numba typed list of the generators (RowStreams). Built and changed by compiled,
+    cached functions: a typed list built or changed from Python compiles numba's list methods
+    in every process (about 1 s on the reference machine); these load from the cache."""
+    out = _new_generator_list(generators[0], len(generators))
+    for i, g in enumerate(generators[1:], start=1):
+        _set_generator(out, i, g)
+    return out
+
+
+@njit(cache=True, fastmath=False)
+def _new_generator_list(g, n):
+    out = List()
+    for _ in range(n):
+        out.append(g)
+    return out
+
+
+@njit(cache=True, fastmath=False)
+def _set_generator(lst, i, g):
+    lst[i] = g
 
 
 class StreamBuffers(NamedTuple):
@@ -465,6 +488,8 @@ class CLSCollectiveVectorEnv(VectorEnv):
             raise ValueError("the vector env batches the emulator backend only")
         env_options = {**env_options, "fused": True, "record": False}
         compile_notice("the batch kernels", 25, VECTOR_KERNELS)  # one line, only on a cold cache
+        # the rows never run the single env's step: its kernels' notice would be a false one
+        mark_said("the emulator")
         self.envs = [CLSCollectiveEnv(**env_options) for _ in range(num_envs)]
         e0 = self.envs[0]
         self.num_envs = num_envs
@@ -492,7 +517,8 @@ class CLSCollectiveVectorEnv(VectorEnv):
         self._noise_rng = [e.backend.noise_stream()[0] for e in self.envs]  # kept alive here
         self._gust_rng = [e.np_random for e in self.envs]
         self.streams = RowStreams(
-            List(self._noise_rng), List(self._gust_rng), np.zeros((N, 2 * B, n_loop)), np.zeros((N, 2 * B)),
+            _generator_list(self._noise_rng), _generator_list(self._gust_rng), np.zeros((N, 2 * B, n_loop)),
+            np.zeros((N, 2 * B)),
             np.zeros(N, np.int64), np.zeros(N, np.int64), self._n * (1 + np.arange(N, dtype=np.int64) % per_block),
             np.zeros((N, GUST_STATE_SIZE)), np.zeros(GUST_P_SIZE), np.zeros((N, self._n)),
         )  # fmt: skip
@@ -553,8 +579,10 @@ class CLSCollectiveVectorEnv(VectorEnv):
         st.end[i] = r
         gust = e._gust
         if gust.rng is not self._gust_rng[i]:
-            self._gust_rng[i] = st.gust_rng[i] = gust.rng
-        self._noise_rng[i] = st.noise_rng[i] = rng
+            self._gust_rng[i] = gust.rng
+            _set_generator(st.gust_rng, i, gust.rng)
+        self._noise_rng[i] = rng
+        _set_generator(st.noise_rng, i, rng)
         st.gust_state[i] = gust.state
         st.gust_p[:] = gust.p
         return ob
