@@ -467,6 +467,11 @@ def heave_step(heave, collective_fraction: float, w_gust_mps: float) -> None:
         state[S_H] = y2
 
 
+def _python(f):
+    """A compiled function's Python source (the function itself with NUMBA_DISABLE_JIT=1)."""
+    return getattr(f, "py_func", f)
+
+
 class HeaveModel:
     """XV-15 heave axis stepped at a fixed ``dt`` (Python facade over :func:`heave_step`).
 
@@ -525,7 +530,7 @@ class HeaveModel:
         )
         # in Python (its own source: the same numbers): a reset is rare, and compiled it would
         # cost a cold start 0.3 s of compile for a function no compiled code calls
-        heave_reset.py_func(self.state, self.delay_buf, self.p, float(h0_m), float(w0_mps), cf0)
+        _python(heave_reset)(self.state, self.delay_buf, self.p, float(h0_m), float(w0_mps), cf0)
 
     def step(self, collective_fraction: float, w_gust_mps: float = 0.0) -> tuple[float, float]:
         """Advance one step; return ``(height_m, climb_rate_mps)`` at its end.

@@ -158,7 +158,7 @@ class ClsHost:
         self.ref.reset(x0=x0)
         self._sig[:] = 0.0
         meas = (float(m.hinge_angle_rad), float(m.hinge_torque_Nm), 0.0, float(m.accel_frp_mps2))
-        post = self._post if self._warmed else host_post.py_func
+        post = self._post if self._warmed else getattr(host_post, "py_func", host_post)  # (no-JIT mode)
         post(self._host, meas, float(m.injected_torque_Nm), True, 0.0)
         self.ref.reset(x0=x0)  # the first real period primes the filter
         return self.signals

@@ -11,10 +11,12 @@ marks it said here, so a command never prints two).
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import os
 import sys
 
-__all__ = ["ENV_KERNELS", "VECTOR_KERNELS", "compile_notice", "mark_said"]
+__all__ = ["ENV_KERNELS", "VECTOR_KERNELS", "compile_notice", "mark_said", "silenced"]
 
 #: (package directory relative to the repository, kernel prefix) of the single env's kernels
 ENV_KERNELS = (
@@ -32,6 +34,19 @@ _said: set[str] = set()
 def mark_said(what: str) -> None:
     """Record that a notice for ``what`` was printed (by the CLI)."""
     _said.add(what)
+
+
+@contextmanager
+def silenced(what: str):
+    """No notice for ``what`` inside the block (one that would be false there); outside it,
+    as before."""
+    had = what in _said
+    _said.add(what)
+    try:
+        yield
+    finally:
+        if not had:
+            _said.discard(what)
 
 
 def compile_notice(what: str, seconds: int, kernels, file=None) -> bool:

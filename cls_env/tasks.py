@@ -1111,11 +1111,14 @@ class StepReward:
         def f(x):
             return np.broadcast_to(np.asarray(x, dtype=float), (n,))
 
+        k = np.asarray(steps_done)
+        if k.dtype.kind not in "iu":
+            raise ValueError(f"steps_done must be whole numbers of agent steps, got dtype {k.dtype}")
         w_ref = np.asarray(self.task.reference_climb_rate_mps(t_s), dtype=float) if self._ww else 0.0
         out = np.empty(n)
         _step_rewards(
             self.params, f(height_m), f(href_m), f(w_ref), f(climb_rate_mps), f(grip_N), f(force_filtered_N),
             f(reference_force_N), f(band_N), np.broadcast_to(np.asarray(terminated, dtype=bool), (n,)),
-            np.broadcast_to(np.asarray(steps_done, dtype=np.int64), (n,)), out,
+            np.broadcast_to(k.astype(np.int64), (n,)), out,
         )  # fmt: skip
         return out

@@ -20,12 +20,13 @@ Random numbers. Each row draws its sensor noise and gusts from its own env's gen
 exactly the numbers a single env seeded the same way would use, inside the compiled call
 (numba's ``np.random.Generator`` gives NumPy's numbers, and advances the generator object
 itself): the gusts per step, as the single env's ``GustGenerator.block`` draws them, and the
-sensor noise in the backend's blocks (``EmulatorBackend.noise_stream``), each drawn ahead
-when fewer than a row's lead of periods remain, the leads spread over the rows so that
-about ``num_envs / (block / periods per step)`` rows draw a block per step. As no row draws
-ahead of its env's stream (the gusts) or draws from a generator its reset replaces (the
-noise), a reset without a seed (autoreset) draws the same initial state a single env would,
-and the row keeps reproducing the single env.
+sensor noise in the backend's blocks (``EmulatorBackend.noise_stream``), each drawn up to
+half a block ahead of need, the rows' leads spread so that after the first step only about
+``num_envs / (block / periods per step / 2)`` rows draw a block per step. The gust stream
+is never drawn ahead, and the noise is drawn ahead only from a generator that the row's
+next reset replaces (every env reset seeds a new backend generator), so a reset without a
+seed (autoreset) draws the same initial state a single env would, and the row keeps
+reproducing the single env.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ from hardware.noalloc import njit_noalloc
 from .aircraft import S_H, S_W, heave_row
 from .env import CLSCollectiveEnv, observe, real_array
 from .gust import GUST_P_SIZE, GUST_STATE_SIZE, dryden_step
-from .jitnotice import VECTOR_KERNELS, compile_notice, mark_said
+from .jitnotice import VECTOR_KERNELS, compile_notice, silenced
 from .period import (
     SIG,
     Disturbances,
@@ -111,13 +112,16 @@ class RowStreams(NamedTuple):
         (its sensor noise, ``EmulatorBackend.noise_stream``) and env generator (its gusts,
         ``GustGenerator``); the kernel advances the generator objects themselves.
     noise_force, noise_accel:
-        ``(N, 2 B, n_loop)``, ``(N, 2 B)``: each row's sensor noise not yet used, periods
-        ``[pos, end)``.
+        ``(N, cap, n_loop)``, ``(N, cap)``: each row's sensor noise not yet used, periods
+        ``[pos, end)``; ``cap`` is the largest ``lead`` plus ``B``.
     pos, end:
         ``(N,)`` int64: the unused periods of each row's noise buffer.
     lead:
-        ``(N,)`` int64: a row draws its next noise block when fewer than ``lead`` periods
-        remain (at least a step's, at most ``B``; spread over the rows).
+        ``(N,)`` int64: a row draws noise blocks when fewer than ``lead`` periods remain,
+        until ``lead`` do (at least a step's periods, at most half a block's or a step's;
+        spread over the rows).
+    block:
+        ``B``, the backend's noise block in periods.
     gust_state:
         ``(N, GUST_STATE_SIZE)``: each row's Dryden filter state (``GustGenerator.state``).
     gust_p:
@@ -133,6 +137,7 @@ class RowStreams(NamedTuple):
     pos: np.ndarray
     end: np.ndarray
     lead: np.ndarray
+    block: int
     gust_state: np.ndarray
     gust_p: np.ndarray
     gust_mps: np.ndarray
@@ -170,6 +175,7 @@ class StreamBuffers(NamedTuple):
     pos: np.ndarray
     end: np.ndarray
     lead: np.ndarray
+    block: int
     gust_state: np.ndarray
     gust_p: np.ndarray
     gust_mps: np.ndarray
@@ -191,18 +197,21 @@ def _draw_row(noise_rng, gust_rng, buffers, i, white):
     r = buffers.end[i] - p0
     if r < buffers.lead[i]:
         n_loop = nf.shape[2]
-        for k in range(r):  # the unused periods to the front, the new block after them
+        for k in range(r):  # the unused periods to the front, the new blocks after them
             for j in range(n_loop):
                 nf[i, k, j] = nf[i, p0 + k, j]
             na[i, k] = na[i, p0 + k]
-        b = nf.shape[1] // 2
-        for k in range(r, r + b):
-            for j in range(n_loop):
-                nf[i, k, j] = noise_rng.uniform(-1.0, 1.0)
-        for k in range(r, r + b):
-            na[i, k] = noise_rng.standard_normal()
+        b = buffers.block
+        e = r
+        while e < buffers.lead[i]:
+            for k in range(e, e + b):
+                for j in range(n_loop):
+                    nf[i, k, j] = noise_rng.uniform(-1.0, 1.0)
+            for k in range(e, e + b):
+                na[i, k] = noise_rng.standard_normal()
+            e += b
         buffers.pos[i] = 0
-        buffers.end[i] = r + b
+        buffers.end[i] = e
     gs = buffers.gust_state
     out = buffers.gust_mps
     for k in range(out.shape[1]):
@@ -300,8 +309,8 @@ def _drawn_group_step(rows, scratch, emu, host, heave, streams, arm, step):
     white = np.empty(2)
     noise_rng, gust_rng = streams.noise_rng, streams.gust_rng
     buffers = StreamBuffers(
-        streams.noise_force, streams.noise_accel, streams.pos, streams.end, streams.lead, streams.gust_state,
-        streams.gust_p, streams.gust_mps,
+        streams.noise_force, streams.noise_accel, streams.pos, streams.end, streams.lead, streams.block,
+        streams.gust_state, streams.gust_p, streams.gust_mps,
     )  # fmt: skip
     for q in range(rows.shape[0]):
         i = rows[q]
@@ -389,6 +398,10 @@ class StepOutcome(NamedTuple):
     href: np.ndarray
     climb_ref: np.ndarray
 
+
+#: the actions :func:`read_actions` takes (anything else goes through the checked parser)
+_GRIP_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+_BUTTON_DTYPE = np.dtype(np.int64)
 
 #: termination reasons by :attr:`StepOutcome.reason`
 REASONS = np.array([None, "ground_contact", "height_error"], dtype=object)
@@ -489,8 +502,8 @@ class CLSCollectiveVectorEnv(VectorEnv):
         env_options = {**env_options, "fused": True, "record": False}
         compile_notice("the batch kernels", 25, VECTOR_KERNELS)  # one line, only on a cold cache
         # the rows never run the single env's step: its kernels' notice would be a false one
-        mark_said("the emulator")
-        self.envs = [CLSCollectiveEnv(**env_options) for _ in range(num_envs)]
+        with silenced("the emulator"):
+            self.envs = [CLSCollectiveEnv(**env_options) for _ in range(num_envs)]
         e0 = self.envs[0]
         self.num_envs = num_envs
         self.single_observation_space = e0.observation_space
@@ -511,16 +524,19 @@ class CLSCollectiveVectorEnv(VectorEnv):
         self.rec = np.zeros((N, self._n, SIG.size))
         # each row's random streams, drawn in the kernel (module doc, RowStreams)
         B = e0.backend.noise_block_periods
-        if self._n > B:
-            raise ValueError(f"an agent step of {self._n} periods is longer than the noise block ({B})")
-        per_block = B // self._n  # steps a noise block lasts (at least)
+        n = self._n
+        # the rows' leads spread over half a block, so that few rows draw one on any step
+        spread = max(B // n // 2, 1)
+        lead = n * (1 + np.arange(N, dtype=np.int64) % spread)
+        cap = int(lead.max()) + B
+        if not (np.all(lead >= n) and np.all(lead + B <= cap)):  # _draw_row relies on it
+            raise RuntimeError(f"noise leads {lead.min()}..{lead.max()} do not fit steps of {n} in {cap}")
         self._noise_rng = [e.backend.noise_stream()[0] for e in self.envs]  # kept alive here
         self._gust_rng = [e.np_random for e in self.envs]
         self.streams = RowStreams(
-            _generator_list(self._noise_rng), _generator_list(self._gust_rng), np.zeros((N, 2 * B, n_loop)),
-            np.zeros((N, 2 * B)),
-            np.zeros(N, np.int64), np.zeros(N, np.int64), self._n * (1 + np.arange(N, dtype=np.int64) % per_block),
-            np.zeros((N, GUST_STATE_SIZE)), np.zeros(GUST_P_SIZE), np.zeros((N, self._n)),
+            _generator_list(self._noise_rng), _generator_list(self._gust_rng), np.zeros((N, cap, n_loop)),
+            np.zeros((N, cap)), np.zeros(N, np.int64), np.zeros(N, np.int64), lead, B,
+            np.zeros((N, GUST_STATE_SIZE)), np.zeros(GUST_P_SIZE), np.zeros((N, n)),
         )  # fmt: skip
         self._pos = self.streams.pos
         self._batch_step = FastCall(fused_batch_step)
@@ -554,6 +570,19 @@ class CLSCollectiveVectorEnv(VectorEnv):
         self.max_episode_steps = e0.max_episode_steps
         self.metadata = {**type(self).metadata, "render_fps": e0.agent_hz}
         self._rng = np.random.default_rng()
+
+    # -- pickling: numba's typed lists do not pickle; they are made again from the
+    # generators, which pickle with the envs that own them (the same objects)
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["streams"] = self.streams._replace(noise_rng=None, gust_rng=None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.streams = self.streams._replace(
+            noise_rng=_generator_list(self._noise_rng), gust_rng=_generator_list(self._gust_rng)
+        )
 
     # -- row <-> single env ----------------------------------------------------------
     def _load_row(self, i: int) -> None:
@@ -633,8 +662,9 @@ class CLSCollectiveVectorEnv(VectorEnv):
         return step, clipped
 
     def _fast_actions(self, actions) -> tuple[BatchStep, np.ndarray] | None:
-        """:meth:`_parse_actions` for the common well-formed actions (numpy arrays: the grip
-        float of shape (N, 1) or (N,), the buttons integer of shape (N,)) in compiled code
+        """:meth:`_parse_actions` for the common well-formed actions (C-contiguous numpy
+        arrays: the grip float32 or float64 of shape (N, 1) or (N,), the buttons int64 of
+        shape (N,), as the action space samples them) in compiled code
         (:func:`read_actions`); None sends anything else, and any value out of range, to
         :meth:`_parse_actions`, which names what is wrong."""
         N = self.num_envs
@@ -644,10 +674,13 @@ class CLSCollectiveVectorEnv(VectorEnv):
             g, f, p, tr = actions[self._key], actions["ftr"], actions["ptr"], actions["trim"]
         except KeyError:
             return None
-        if type(g) is not np.ndarray or g.dtype.kind != "f" or g.shape not in ((N, 1), (N,)):
+        # the dtypes and layouts read_actions is compiled for (cls-env warmup compiles both)
+        if type(g) is not np.ndarray or g.dtype not in _GRIP_DTYPES or g.shape not in ((N, 1), (N,)):
+            return None
+        if not g.flags.c_contiguous:
             return None
         for b in (f, p, tr):
-            if type(b) is not np.ndarray or b.dtype.kind not in "iu" or b.shape != (N,):
+            if type(b) is not np.ndarray or b.dtype != _BUTTON_DTYPE or b.shape != (N,) or not b.flags.c_contiguous:
                 return None
         st = self._step
         np.logical_not(self._done, out=st.active)

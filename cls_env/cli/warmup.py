@@ -56,7 +56,9 @@ def _vector() -> None:
 
     env = CLSCollectiveVectorEnv(2)
     env.reset(seed=0)
-    env.step(env.action_space.sample())
+    a = env.action_space.sample()
+    env.step(a)
+    env.step({**a, "grip_force": a["grip_force"].astype(float)})  # the compiled reader's other dtype
     env.close()
 
 

@@ -269,7 +269,9 @@ class EmulatorBackend:
         :attr:`noise_block_periods` periods, each drawn as ``rng.uniform(-1, 1, (block,
         n_loop))`` then ``rng.standard_normal(block)``: a loop that draws them in that order
         gets the numbers :meth:`take_noise` would return. The backend's own block is stale
-        after such a loop until its next :meth:`reset`."""
+        after such a loop until its next :meth:`reset`. A loop that draws blocks ahead of
+        its need reproduces the backend only while each reset replaces the generator
+        (``reset(seed=...)``, as the env's resets do)."""
         i = self._noise_i
         return self._rng, self._noise_f[i:].copy(), self._noise_a[i:].copy()
 
