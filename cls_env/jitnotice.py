@@ -11,10 +11,9 @@ marks it said here, so a command never prints two).
 
 from __future__ import annotations
 
-from contextlib import contextmanager
-
 import os
 import sys
+from contextlib import contextmanager
 
 __all__ = ["ENV_KERNELS", "VECTOR_KERNELS", "compile_notice", "mark_said", "silenced"]
 
