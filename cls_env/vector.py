@@ -569,7 +569,6 @@ class CLSCollectiveVectorEnv(VectorEnv):
         #: agent steps of a whole episode (every row flies the same task)
         self.max_episode_steps = e0.max_episode_steps
         self.metadata = {**type(self).metadata, "render_fps": e0.agent_hz}
-        self._rng = np.random.default_rng()
 
     # -- pickling: numba's typed lists do not pickle; they are made again from the
     # generators, which pickle with the envs that own them (the same objects)
@@ -625,8 +624,6 @@ class CLSCollectiveVectorEnv(VectorEnv):
             if len(seed) != self.num_envs:
                 raise ValueError(f"seed must be an int or a list of {self.num_envs} ints, got {len(seed)}")
             seeds = list(seed)
-        if seed is not None:
-            self._rng = np.random.default_rng(seeds[0])
         obs = np.zeros((self.num_envs, *self.single_observation_space.shape), np.float32)
         for i, s in enumerate(seeds):
             obs[i] = self._reset_row(i, s, options)
