@@ -293,20 +293,36 @@ def estimate_gravity_table(
     fs = np.empty(trims.size)
     report = _ramp_progress(progress, backend, trims.size, dt)
     every = max(int(round(0.1 / dt)), 1)
-    for k, tr in enumerate(trims):
-        if report is not None and k % every == 0:
-            report(k, trims.size)
-        cmd = Commands(
-            friction_setting=0.0,
-            damping_numerator=1.0,
-            damping_denominator=10.0,
-            scale_percent=100.0,
-            trim_rad=float(gearing.hinge_from_position(tr)),
-            move_back=True,
-        )
-        m = backend.exchange(cmd, 0.0)
-        xs[k] = gearing.position_m(m.hinge_angle_rad)
-        fs[k] = gearing.force_N_from_torque(m.hinge_torque_Nm)
+    fx, hr = gearing.frp_m, gearing.hinge_rad
+    trims_rad = [lut(tr, fx, hr) for tr in trims.tolist()]  # gearing.hinge_from_position's
+    ramp_run = getattr(backend, "exchange_trims", None)
+    if ramp_run is not None and report is None:
+        # an emulator: the same exchanges in one compiled call, the same numbers; the scalar
+        # lookups are Gearing's own (lut), without its per-call checks
+        meas = ramp_run(
+            Commands(friction_setting=0.0, damping_numerator=1.0, damping_denominator=10.0,
+                     scale_percent=100.0, trim_rad=0.0, move_back=True),
+            np.array(trims_rad), 0.0,
+        )  # fmt: skip
+        tq, fN = gearing.torque_Nm, gearing.force_N
+        for k, (th, t) in enumerate(meas[:, :2].tolist()):
+            xs[k] = lut(th, hr, fx)
+            fs[k] = lut(t, tq, fN)
+    else:
+        for k, tr_rad in enumerate(trims_rad):
+            if report is not None and k % every == 0:
+                report(k, trims.size)
+            cmd = Commands(
+                friction_setting=0.0,
+                damping_numerator=1.0,
+                damping_denominator=10.0,
+                scale_percent=100.0,
+                trim_rad=tr_rad,
+                move_back=True,
+            )
+            m = backend.exchange(cmd, 0.0)
+            xs[k] = gearing.position_m(m.hinge_angle_rad)
+            fs[k] = gearing.force_N_from_torque(m.hinge_torque_Nm)
     if report is not None:
         report(trims.size, trims.size)
         getattr(report, "close", lambda: None)()

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -128,6 +128,39 @@ class EmulatorBackend:
         if self.latency_periods:
             return self._delay(self._measurement())
         return self._measurement()
+
+    def exchange_trims(self, commands: Commands, trim_rad, hand_torque_Nm: float = 0.0) -> np.ndarray:
+        """``len(trim_rad)`` calls of :meth:`exchange` with ``commands`` whose ``trim_rad`` is
+        each value in turn (a trim ramp: a gravity-table estimate), in one compiled call: the
+        same state, sensor noise and measurements, to the bit (tested). Returns ``(n, 4)``:
+        each period's hinge angle, hinge torque, hinge rate and accelerometer reading (the
+        :class:`~hardware.backend.Measurement` fields after the time)."""
+        trim = np.asarray(trim_rad, dtype=float)
+        if trim.ndim != 1 or not np.all(np.isfinite(trim)) or (trim.size and np.max(np.abs(trim)) > self.travel_rad):
+            raise ValueError(
+                f"trim_rad must be a 1-D array of finite hinge angles within +-{self.travel_rad:.5f} rad"
+            )
+        out = np.empty((trim.size, 4))
+        if self.latency_periods:  # the delay line lives in exchange
+            for k, tr in enumerate(trim.tolist()):
+                m = self.exchange(replace(commands, trim_rad=tr), hand_torque_Nm)
+                out[k] = (m.hinge_angle_rad, m.hinge_torque_Nm, m.hinge_rate_rad_s, m.accel_frp_mps2)
+            return out
+        self._load_commands(commands, hand_torque_Nm)  # checks all but the trims (checked above)
+        c = commands
+        rows = np.empty((trim.size, C.size))
+        head = (float(c.friction_setting), float(c.damping_numerator), float(c.damping_denominator),
+                float(c.scale_percent), float(c.force_offset_Nm))  # fmt: skip
+        tail = (bool(c.move_back), *self.command_constants)
+        for k, tr in enumerate(trim.tolist()):
+            command_vector(rows[k], *head, tr, *tail)
+        self._last_cmd = None  # the command vector is the last trim's, not ``commands``'
+        if trim.size:
+            nf, na = self.take_noise(trim.size)
+            idx = np.array([getattr(S, nm) for nm in _MEAS_SLOTS], dtype=np.int64)
+            hand = np.full(trim.size, float(hand_torque_Nm))
+            emulator_run(self._emu, rows, hand, np.ascontiguousarray(nf), np.ascontiguousarray(na), idx, out)
+        return out
 
     @property
     def supports_fused(self) -> bool:

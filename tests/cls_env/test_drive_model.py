@@ -12,7 +12,9 @@ import pytest
 from cls_env.drive_model import DriveModel, DriveParams
 from cls_env.gearing import Gearing
 from cls_env.host import ClsHost, HostSettings, estimate_gravity_table
+from hardware.backend import Commands
 from hardware.emulator import EmulatorBackend
+from hardware.overrides import apply_overrides
 from hardware.params import PROFILES, EmulatorConfig, default_gravity_table
 
 COUNT = 10e-6
@@ -167,6 +169,39 @@ def test_estimated_gravity_table_matches_truth_within_0p2N():
         xx = np.linspace(-cfg.profile.half_travel_m, cfg.profile.half_travel_m, 301)
         err = np.abs(np.interp(xx, x, G) - np.interp(xx, gx, gf)).max()
         assert err <= 0.2, f"{name}: {err:.3f} N"
+
+
+def test_the_compiled_trim_ramp_gives_the_exchange_loops_gravity_table_to_the_bit():
+    """The estimate runs its ramps in one compiled call on an emulator (exchange_trims) and
+    through exchange period by period elsewhere (a CLS2Sim, or with a progress callback):
+    the same table, the same raw samples and the backend left in the same state; with a
+    reply latency (which only exchange applies) as well."""
+    for overrides in ({}, {"faults.latency_ms": 5.0}):
+        cfg = apply_overrides(EmulatorConfig(), overrides)
+        fast, loop = EmulatorBackend(cfg), EmulatorBackend(cfg)
+        calls = []
+        ramp = fast.exchange_trims
+        fast.exchange_trims = lambda *args: calls.append(1) or ramp(*args)
+        a = estimate_gravity_table(fast, GEAR, cfg.profile.half_travel_m, seed=5)
+        assert calls == [1]  # the compiled ramp ran
+        b = estimate_gravity_table(loop, GEAR, cfg.profile.half_travel_m, seed=5, progress=lambda d, n: None)
+        for p, q in zip(a[:2], b[:2], strict=True):
+            np.testing.assert_array_equal(p, q)
+        for key in a[2]:
+            np.testing.assert_array_equal(a[2][key], b[2][key])
+        assert fast.state() == loop.state()
+        m = Commands(trim_rad=0.01)
+        assert fast.exchange(m, 0.0) == loop.exchange(m, 0.0)  # the same noise stream onwards
+
+
+def test_exchange_trims_refuses_trims_beyond_the_travel_and_changes_nothing():
+    emu = EmulatorBackend(EmulatorConfig())
+    emu.reset(seed=1)
+    before = emu.state()
+    for bad in (np.array([0.0, np.nan]), np.array([0.0, 10.0]), np.zeros((2, 2))):
+        with pytest.raises(ValueError, match="trim_rad must be a 1-D array of finite hinge angles"):
+            emu.exchange_trims(Commands(), bad)
+    assert emu.state() == before
 
 
 def _drift(anti_gravity):
