@@ -7,7 +7,7 @@ the same way, which is what lets the UDP env reproduce the emulator env.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -296,14 +296,13 @@ def estimate_gravity_table(
     fx, hr = gearing.frp_m, gearing.hinge_rad
     trims_rad = [lut(tr, fx, hr) for tr in trims.tolist()]  # gearing.hinge_from_position's
     ramp_run = getattr(backend, "exchange_trims", None)
+    # the ramp's commands: the spring active, no damping or friction, the trim moving
+    base = Commands(friction_setting=0.0, damping_numerator=1.0, damping_denominator=10.0,
+                    scale_percent=100.0, trim_rad=0.0, move_back=True)  # fmt: skip
     if ramp_run is not None and report is None:
         # an emulator: the same exchanges in one compiled call, the same numbers; the scalar
         # lookups are Gearing's own (lut), without its per-call checks
-        meas = ramp_run(
-            Commands(friction_setting=0.0, damping_numerator=1.0, damping_denominator=10.0,
-                     scale_percent=100.0, trim_rad=0.0, move_back=True),
-            np.array(trims_rad), 0.0,
-        )  # fmt: skip
+        meas = ramp_run(base, np.array(trims_rad), 0.0)
         tq, fN = gearing.torque_Nm, gearing.force_N
         for k, (th, t) in enumerate(meas[:, :2].tolist()):
             xs[k] = lut(th, hr, fx)
@@ -312,14 +311,7 @@ def estimate_gravity_table(
         for k, tr_rad in enumerate(trims_rad):
             if report is not None and k % every == 0:
                 report(k, trims.size)
-            cmd = Commands(
-                friction_setting=0.0,
-                damping_numerator=1.0,
-                damping_denominator=10.0,
-                scale_percent=100.0,
-                trim_rad=tr_rad,
-                move_back=True,
-            )
+            cmd = replace(base, trim_rad=tr_rad)
             m = backend.exchange(cmd, 0.0)
             xs[k] = gearing.position_m(m.hinge_angle_rad)
             fs[k] = gearing.force_N_from_torque(m.hinge_torque_Nm)
